@@ -19,6 +19,7 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -27,6 +28,7 @@ from dispense_common.device import make_backend
 from dispense_common.errors import DeviceError
 from dispense_common.journal import DoseJournal
 from dispense_msgs.msg import DeviceStatus, Inventory
+from dispense_tools.clock_thread import ClockThread
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -50,7 +52,7 @@ class DeviceNode(LifecycleNode):
         self._declare("sim_rate", 0.0, "sim driver: simulated seconds per wall second (0: as fast as possible)")
         self._declare("autostart", True, "configure and activate at start-up")
         self._declare("hardware_id", "", "hardware id in diagnostics; empty: the node's name")
-        self._declare("diagnostics_period_s", 1.0, "period of /diagnostics, seconds")
+        self._declare("diagnostics_period_s", 1.0, "period of /diagnostics, wall seconds")
 
         self.backend = None
         self.driver = None
@@ -63,10 +65,13 @@ class DeviceNode(LifecycleNode):
         self.last_error = ""
         self.last_error_code = 0
         self._lock = threading.Lock()
+        self._clock_thread = ClockThread(self)  # device nodes spin a MultiThreadedExecutor
         self._status_pub = self.create_publisher(DeviceStatus, "status", LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_timer = self.create_timer(self.param("diagnostics_period_s"),
-                                             self._publish_diagnostics)
+        # Diagnostics are for a person watching (rqt_robot_monitor): their period is wall time,
+        # or a cell simulated at 60 x would publish them 60 times a second.
+        self._diag_timer = self.create_timer(self.param("diagnostics_period_s"), self._publish_diagnostics,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_status()
         if self.param("autostart"):
             self._autostart_timer = self.create_timer(0.01, self._autostart)
@@ -97,6 +102,7 @@ class DeviceNode(LifecycleNode):
         self._stock_low = low_stock(msg.items, self._stock_prefix)
 
     def destroy_node(self):
+        self._clock_thread.close()
         if self.journal is not None:
             self.journal.close()
         super().destroy_node()
@@ -216,6 +222,18 @@ class DeviceNode(LifecycleNode):
         self.last_error = str(exc)
         self.last_error_code = getattr(exc, "code", errors.INTERNAL)
         self._publish_status()
+
+    def raise_fault(self, code: int, text: str) -> None:
+        """A condition of the device that needs a person: FAULT, until clear_fault."""
+        self._fail(text, DeviceError(code, text))
+
+    def clear_fault(self, text: str) -> None:
+        """The condition raise_fault reported is mended (text: how it was seen to be)."""
+        if self.state == DeviceStatus.FAULT:
+            self.get_logger().info(text)
+            self.state = DeviceStatus.IDLE
+            self.last_error, self.last_error_code = "", 0
+            self._publish_status()
 
     def _fail(self, text: str, exc: Exception) -> None:
         self.get_logger().error(text)

@@ -22,6 +22,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from dispense_msgs.srv import FindGraspRegion
+from dispense_tools.clock_thread import ClockThread
 from master_node.formulary import DATA_DIR
 from vision_node.locate import locate
 from vision_node.stereo import Intrinsics
@@ -42,6 +43,7 @@ def intrinsics(left: CameraInfo, right: CameraInfo) -> Intrinsics:
 class VisionNode(Node):
     def __init__(self, **kwargs):  # kwargs as rclpy.node.Node takes them, e.g. to compose nodes
         super().__init__("vision", **kwargs)
+        self._clock_thread = ClockThread(self)  # off the MultiThreadedExecutor
         self._declare("drawers_file", str(DATA_DIR / "herb_cell.yaml"),
                       "drawer layout with each herb's HSV range (the formulary's herb cell file)")
         self._declare("camera_namespace", "stereo", "namespace of the stereo camera's topics")
@@ -137,6 +139,10 @@ class VisionNode(Node):
         debug.header = left.header
         self._debug_pub.publish(debug)
         return response
+
+    def destroy_node(self):
+        self._clock_thread.close()
+        super().destroy_node()
 
 
 def main(args=None):
