@@ -99,6 +99,7 @@ class Dispatcher:
         self._in_flight: dict[str, Goal] = {}
         self._orders: dict[str, _Order] = {}
         self._out_of_service: dict[str, str] = {}  # queue -> why its device cannot serve
+        self._sent_before_restart: set[str] = set()  # dose ids a device may have begun unrecorded
         self._offline_cells: set[str] = set()
         self._queue_cell = {box.queue: box.cell for box in formulary.containers()}
 
@@ -186,7 +187,9 @@ class Dispatcher:
                 for rx in self.ledger.prescriptions(state):
                     pid = rx["id"]
                     doses = self.ledger.doses(pid)
-                    owed = [Goal(**g) for g in self.ledger.unresolved(pid) + self.ledger.pending(pid)]
+                    unresolved = self.ledger.unresolved(pid)
+                    self._sent_before_restart.update(g["dose_id"] for g in unresolved)
+                    owed = [Goal(**g) for g in unresolved + self.ledger.pending(pid)]
                     order = _Order(pid, total=len(doses),
                                    done=sum(d["state"] in ("done", "failed") for d in doses),
                                    failed=[_failure(r) for r in self.ledger.records(pid)
@@ -304,8 +307,7 @@ class Dispatcher:
         for queue, goal in doomed:  # each failure pumps again, finding these queues empty
             if self.ledger.dose_state(goal.dose_id) == "planned":
                 self.ledger.dispatch(goal.dose_id)
-            self.on_result(goal, DeviceResult(errors.DEVICE_FAULT, f"not dispensed: {self._out_of_service[queue]}",
-                                              device=f"/{queue}"))
+            self.on_result(goal, self.unsent_result(goal, self._out_of_service[queue]))
         holders = self._bowl_holders()
         for queue, goals in self._queues.items():
             if queue in self._in_flight or not goals:
@@ -344,9 +346,15 @@ class Dispatcher:
             goal = self._in_flight.get(queue)
             if goal is None:
                 return None
-            return self.on_result(goal, DeviceResult(
-                errors.DISCONNECTED, f"{reason}; whether {goal.dose_id} reached the bowl is "
-                "unknown, so it is not dispensed again: check the bowl", device=f"/{queue}"))
+            return self.on_result(goal, _outcome_unknown(goal, reason))
+
+    def unsent_result(self, goal: Goal, reason: str, sent: bool = False) -> DeviceResult:
+        """The result of a goal given up before its device answered it (reason: why). Only a goal
+        no device can have begun is "not dispensed": not one sent already (`sent`), nor one sent
+        before the master restarted."""
+        if sent or goal.dose_id in self._sent_before_restart:
+            return _outcome_unknown(goal, reason)
+        return DeviceResult(errors.DEVICE_FAULT, f"not dispensed: {reason}", device=f"/{goal.queue}")
 
     def out_of_service(self, queue: str, reason: str | None) -> None:
         """The device serving `queue` says it cannot serve (reason: why), or can again (None).
@@ -454,3 +462,8 @@ def _failure(record: DoseRecord) -> tuple[str, str]:
     """(item, why) of a dose that failed or missed its tolerance, for the order's reason."""
     return record.medicine, record.error_text or (
         f"{record.measured_g:.2f} g outside {record.target_g:.2f} ± {record.tolerance_g:.2f} g")
+
+
+def _outcome_unknown(goal: Goal, reason: str) -> DeviceResult:
+    return DeviceResult(errors.DISCONNECTED, f"{reason}; whether {goal.dose_id} reached the bowl is "
+                        "unknown, so it is not dispensed again: check the bowl", device=f"/{goal.queue}")

@@ -174,14 +174,8 @@ class MasterNode(Node):
             self.get_logger().info(f"accepted {update.prescription_id!r}: {update.total} dose(s)")
 
     def _on_device_status(self, queue: str, msg: DeviceStatus, info):
-        if msg.state == DeviceStatus.FAULT:
-            reason = f"{queue} is out of service: {msg.last_error or 'fault'}"
-            self.dispatcher.out_of_service(queue, reason)
-            for goal in [g for g in self._outbox if g.queue == queue]:  # never reached the device
-                self._outbox.remove(goal)
-                self._finish(goal, DeviceResult(errors.DEVICE_FAULT, f"not dispensed: {reason}", device=f"/{queue}"))
-        else:
-            self.dispatcher.out_of_service(queue, None)
+        # A restarted device first: its goal in flight is lost with the old process, whatever the
+        # new one reports (it may report a fault the lost goal left behind).
         seq = info["publication_sequence_number"]
         last = self._status_seq.get(queue)
         self._status_seq[queue] = seq
@@ -190,6 +184,14 @@ class MasterNode(Node):
             if record is not None:
                 self.get_logger().error(f"{record.dose_id}: {record.error_text}")
                 self._publish_inventory()
+        if msg.state == DeviceStatus.FAULT:
+            reason = f"{queue} is out of service: {msg.last_error or 'fault'}"
+            self.dispatcher.out_of_service(queue, reason)
+            for goal in [g for g in self._outbox if g.queue == queue]:  # not (or no longer) being sent
+                self._outbox.remove(goal)
+                self._finish(goal, self.dispatcher.unsent_result(goal, reason, sent=goal.dose_id in self._started))
+        else:
+            self.dispatcher.out_of_service(queue, None)
 
     def _on_truth(self, msg: SimTruth):
         # Only what reached the bowl or a packet is the dose; a spill is not.

@@ -19,7 +19,8 @@ from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.action_client import ActionClient
 from dispense_tools.device_node import TELEMETRY, DeviceNode
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
-from shelf_weigher_node.sequence import DispenseRequest, DispenseSequence, SequenceError
+from shelf_weigher_node.sequence import DEVICE_FAULT, DispenseRequest, DispenseSequence, SequenceError
+from shelf_weigher_node.spoon import SpoonWatch
 
 Goal = DispenseFromGallipot.Goal
 Result = DispenseFromGallipot.Result
@@ -49,6 +50,7 @@ class ShelfWeigherNode(DeviceNode):
         self._lift = ActionClient(self, BringBowlToShelf, f"{lift}/bring_bowl_to_shelf", callback_group=group)
         self._release = self.create_client(ReleaseBowl, f"{lift}/release_bowl", callback_group=group)
         self._busy = threading.Lock()
+        self._spoon = SpoonWatch()
         self._group = group
         self.sequence = None
         self._server = None
@@ -84,6 +86,7 @@ class ShelfWeigherNode(DeviceNode):
         stamp = self.get_clock().now().to_msg()
         if event.name == "W":
             sample = weight_sample(event)
+            self._watch_spoon(sample)
             msg = WeightReading(grams=sample.grams, raw_counts=int(sample.counts), stable=sample.stable)
             msg.header.stamp = stamp
             msg.header.frame_id = f"shelf_{self.param('shelf')}_spoon"
@@ -97,6 +100,16 @@ class ShelfWeigherNode(DeviceNode):
             self._axis_pub.publish(msg)
         elif event.kind == "event":
             self.get_logger().info(f"controller event {event.name}: {event.fields}")
+
+    def _watch_spoon(self, sample):
+        turned = self._spoon.push(sample.t, sample.grams, sample.stable, idle=not self._busy.locked())
+        shelf = self.param("shelf")
+        if turned:
+            self.raise_fault(DEVICE_FAULT, f"shelf {shelf}: the spoon reads {sample.grams:+.2f} g between doses "
+                                           "(powder left in it, or load-cell drift): empty it by hand and check "
+                                           "the load cell; the shelf serves again once the spoon reads empty")
+        elif turned is False:
+            self.clear_fault(f"shelf {shelf}: the spoon reads empty again; back in service")
 
     def diagnostic_values(self):
         values = {"shelf": str(self.param("shelf")), "controller": self._param_str("controller")}

@@ -34,7 +34,8 @@ class SimCell:
         out = []
         for prefix, powder in self.powders.items():
             for entry in powder.truth():
-                if entry.get("destination") in ("bowl", "spill"):
+                # What left the machine; a spoon's fill is the shelf's own business until poured.
+                if entry.get("destination") in ("bowl", "spill", "by hand"):
                     out.append(dict(entry, device=prefix + (entry.get("device") or "powder_cell")))
         if self.claw is not None:
             out += [dict(entry, device="claw_cell") for entry in self.claw.truth()]

@@ -300,6 +300,11 @@ class ShelfFirmware(FirmwareCore):
             self.placement[a - 1], self.placement[b - 1] = self.placement[b - 1], self.placement[a - 1]
         elif kind == "tag_unreadable":
             self.unreadable.add(int(params.get("slot", self.slot())))
+        elif kind == "spoon_emptied":  # not a fault: a person empties the spoon by hand
+            self._truth.append({"dose": "", "destination": "by hand", "true_g": self.spoon_g,
+                                "shelf": self.shelf, "t": self.sim_time})
+            self.cell.set_true_load(self.cell.params.dead_load_g)
+            self.spoon_g = 0.0
         else:
             raise ValueError(f"unknown fault kind {kind!r}")
 

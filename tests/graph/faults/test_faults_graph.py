@@ -1,9 +1,9 @@
 """Faults survived and bad input refused on the live powder cell: every node its own process,
 the controllers on ptys, faults injected through /sim/inject_fault, nodes killed by PID.
 
-Three cell runs: device and link faults together with a flood of malformed prescriptions; the
+Cell runs: device and link faults together with a flood of malformed prescriptions; the
 master killed mid-prescription and restarted on its state directory; a shelf weigher node
-killed mid-dose and restarted. Outcomes are judged against the simulation's ground truth.
+killed mid-dose and restarted; a shelf out of service while its spoon holds powder. Outcomes are judged against the simulation's ground truth.
 """
 import contextlib
 import threading
@@ -12,7 +12,7 @@ import pytest
 
 from dispense_common import errors
 from dispense_common.ledger import Ledger
-from dispense_msgs.msg import PrescriptionStatus
+from dispense_msgs.msg import DeviceStatus, PrescriptionStatus
 from shelf_weigher_node.sequence import DEVICE_FAULT, OUTCOME_UNKNOWN
 from tests.graph.cell_client import running_cell
 from tests.graph.faults.live import LiveTools, alive, kill, malformed, restart, wait_answered
@@ -188,3 +188,37 @@ def test_shelves_with_a_dead_port_fail_their_doses_by_name_instead_of_waiting(tm
         assert len(records) == 2 and all(r.error_code == errors.DEVICE_FAULT for r in records.values())
         assert all("out of service" in r.error_text and "no_such_port" in r.error_text for r in records.values())
         assert not any(cell.truth.get((r.dose_id, "bowl")) for r in records.values())
+
+
+def test_a_spoon_left_holding_powder_takes_its_shelf_out_of_service_until_it_is_emptied(tmp_path):
+    with running_cell(tmp_path, rate=RATE) as (launcher, cell):
+        tools = LiveTools(cell)
+        tools.wait_active()
+        tools.inject("shelf_1", "empty", slot=1, grams_left=1.0)  # Chinese Angelica: 1 g, then nothing
+        cell.submit(granules("RX-DIRTY", [("Chinese Angelica", 0.8)]))
+        final = cell.final("RX-DIRTY", 120)
+        assert final is not None and final.state == PrescriptionStatus.FAILED, final
+        [empty] = cell.records_of("RX-DIRTY")
+        assert empty.error_code == errors.EMPTY and "to be emptied by hand" in empty.error_text
+
+        def shelf_1():
+            return tools.device_status["/shelf_1"]
+        assert wait_until(lambda: shelf_1().state == DeviceStatus.FAULT, 30), shelf_1()
+        assert "spoon reads +" in shelf_1().last_error and "empty it by hand" in shelf_1().last_error
+
+        # Work for the shelf is not sent to it while its spoon holds powder.
+        cell.submit(granules("RX-WAITING", [("Liquorice Root", 0.6)]))
+        final = cell.final("RX-WAITING", 60)
+        assert final is not None and final.state == PrescriptionStatus.FAILED, final
+        [refused] = cell.records_of("RX-WAITING")
+        assert refused.error_code == errors.DEVICE_FAULT and "out of service" in refused.error_text
+        assert "spoon reads +" in refused.error_text
+        assert not cell.truth.get((refused.dose_id, "bowl"))
+
+        tools.inject("shelf_1", "spoon_emptied")  # a person empties it
+        assert wait_until(lambda: shelf_1().state == DeviceStatus.IDLE, 30), shelf_1()
+        cell.submit(granules("RX-AGAIN", [("Liquorice Root", 0.6)]))
+        final = cell.final("RX-AGAIN", 120)
+        assert final is not None and final.state == PrescriptionStatus.DONE, final
+        assert cell.truth.get(("", "by hand"), 0.0) > 0.5  # the powder the empty gallipot gave
+        assert not cell.truth.get((empty.dose_id, "bowl"))

@@ -102,6 +102,28 @@ def test_resume_after_restart_resends_unfinished_doses_once(stores, tmp_path):
     assert restarted.statuses[-1].state == DONE
 
 
+def test_a_dose_sent_before_a_restart_is_not_called_undispensed_when_its_device_is_out_of_service(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(GRANULES)
+    sent_to_shelf_2 = next(g for g in cell.sent if g.queue == "shelf_2")
+    planned_for_shelf_2 = {g["dose_id"] for g in ledger.pending("RX-G1") if g["queue"] == "shelf_2"}
+    assert planned_for_shelf_2, "the fixture needs a second dose waiting on shelf 2"
+
+    restarted = FakeCell()
+    d2 = restarted.dispatcher(formulary, ledger)
+    d2.out_of_service("shelf_2", "shelf_2 is out of service: the spoon reads +2.48 g")
+    d2.resume()
+    records = {r.dose_id: r for r in restarted.records}
+    begun = records[sent_to_shelf_2.dose_id]  # the shelf may have begun it, or poured it
+    assert begun.error_code == errors.DISCONNECTED and "check the bowl" in begun.error_text
+    assert "spoon reads" in begun.error_text
+    for dose_id in planned_for_shelf_2:  # no device ever had these
+        assert records[dose_id].error_code == errors.DEVICE_FAULT
+        assert records[dose_id].error_text.startswith("not dispensed: ")
+
+
 def test_granule_prescriptions_take_the_one_bowl_in_turn(stores):
     formulary, ledger = stores
     cell = FakeCell()
