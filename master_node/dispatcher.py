@@ -153,8 +153,7 @@ class Dispatcher:
             reason = "; ".join(verdict.warnings)
             update = StatusUpdate(pid, ACCEPTED, "", reason, "", 0, len(goals), cell)
             self.publish_status(update)
-            for goal in goals:
-                self._queues.setdefault(goal.queue, deque()).append(goal)
+            self._queue(goals)
             self._pump()
             return update
 
@@ -197,9 +196,8 @@ class Dispatcher:
                                    cell=owed[0].cell if owed else "")
                     self._orders[pid] = order
                     resumed.append(order)
-                    for goal in owed:
-                        self._queues.setdefault(goal.queue, deque()).append(goal)
-                        count += 1
+                    self._queue(owed)
+                    count += len(owed)
             for order in resumed:
                 if not self._owes(order.prescription_id):
                     self._report(order)
@@ -239,10 +237,17 @@ class Dispatcher:
                             self._orders[pid].total, cell))
             self._pump()
 
-    def _owed(self):
-        yield from self._in_flight.values()
+    def _queue(self, goals) -> None:
+        for goal in goals:
+            self._queues.setdefault(goal.queue, deque()).append(goal)
+
+    def _queued(self):
         for goals in self._queues.values():
             yield from goals
+
+    def _owed(self):
+        yield from self._in_flight.values()
+        yield from self._queued()
 
     def _started(self, pid: str) -> bool:
         return self._orders[pid].done > 0 or any(g.prescription_id == pid for g in self._in_flight.values())
@@ -251,7 +256,7 @@ class Dispatcher:
         """Move a prescription that has not begun to another cell that holds all of it; False
         if it has begun or no other online cell can take it (then it stays where it is)."""
         order = self._orders[pid]
-        goals = [g for goals in self._queues.values() for g in goals if g.prescription_id == pid]
+        goals = [g for g in self._queued() if g.prescription_id == pid]
         if not goals or self._started(pid):
             return False
         received = self.ledger.prescription(pid)["received"]
@@ -274,8 +279,7 @@ class Dispatcher:
         order.cell = moved[0].cell
         note = f"moved to cell {order.cell!r}: {why}"
         self.ledger.replan(pid, moved, note)
-        for goal in moved:
-            self._queues.setdefault(goal.queue, deque()).append(goal)
+        self._queue(moved)
         self.publish_status(StatusUpdate(pid, ACCEPTED, "MOVED", note, "", 0, order.total, order.cell))
         return True
 
@@ -454,8 +458,7 @@ class Dispatcher:
                 self._orders[goal.prescription_id].done += 1
 
     def _owes(self, prescription_id: str) -> bool:
-        return any(g.prescription_id == prescription_id for g in self._in_flight.values()) or any(
-            g.prescription_id == prescription_id for q in self._queues.values() for g in q)
+        return any(g.prescription_id == prescription_id for g in self._owed())
 
 
 def _failure(record: DoseRecord) -> tuple[str, str]:
