@@ -22,12 +22,12 @@ matches the paper's in 23 of 36 cases; two seeds, as here, are too few to judge 
 import argparse
 import copy
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from bench.common import print_table, write_results
 from claw_cell_node import calibration as cal
+from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, Motion
 from claw_cell_node.retrieval import PAPER, Scan, Strategy, dispense_herb
 from dispense_common.errors import FirmwareError
 from sim_hardware.camera import StereoCamera
@@ -54,25 +54,6 @@ CAPTURE_S = 0.2  # assumption: exposure and transfer of the two frames, camera h
 VISION_S = 2.0  # assumption: blur, HSV, ROI scan and stereo on the paper's 2017 PC
 PAPER_SCAN_HEIGHT_MM = kin.SCAN_HEIGHT_MM  # camera height above the drawer floor for the paper's scan
 TICK_S = 0.05  # host polling period of the in-process firmware
-
-
-@dataclass(frozen=True)
-class Motion:
-    """How the host drives the mechanism and picks the grasp point; the speeds and the time
-    model are the firmware's and the same for everyone. Ours: blended moves (all axes of a
-    segment at once, the climb out of a drawer first), scanning from no lower than the travel
-    height (no climb before crossing), among the five densest ROIs the one farthest from where
-    the claw closed before in this drawer (untouched bed rather than a crater's rim), and the
-    next grasp's image taken on the way out of the drawer (see `SimClawCell.place`)."""
-
-    blend: bool = False  # path=blend on composite moves
-    high_scan: bool = False  # scan no lower than the carriage's travel height, so no climb follows
-    roi_candidates: int = 1  # grasp finder: 1 = the paper's densest ROI; more = ours, away from earlier grasps
-    scan_ahead: bool = False  # image the drawer after each grasp; vision runs while the claw places
-
-
-PAPER_MOTION = Motion()
-OUR_MOTION = Motion(blend=True, high_scan=True, roi_candidates=5, scan_ahead=True)
 
 
 class SimClawCell:
