@@ -10,8 +10,14 @@ controller runs as the paper did (100 Hz, HX711 at 10 SPS); ours runs coarse/fin
 Effective discharge rate = true grams / DOSE time, the time including fine feeding, the
 stable-reading gate and top-ups (simulated seconds). With several --seeds each seed is a whole
 run (powder k uses seed + k) and the totals pool all of them; per seed figures are kept apart.
+
+Every dose of ours more than MAX_G off is listed with what the simulation's truth says about it:
+how much landed after the controller's last motor step and after it declared the dose done, and
+the largest clump that landed from a second before the fine feed stopped. Beside the max the
+table prints, per powder, the floor that clumps put under it (clump_floor).
 """
 import argparse
+import math
 import time
 
 import numpy as np
@@ -25,7 +31,30 @@ from sim_hardware.powder_cell import PowderCell
 TARGETS_G = (3.0, 5.0, 10.0, 15.0, 18.0, 21.0)  # powder paper §3.1
 PAPER = {"mean_abs_error_g": 0.17, "discharge_g_per_s": 0.22}  # §3.1 and Table 7
 GOALS = {"mean_abs_error_g": 0.05, "max_abs_error_g": 0.10, "discharge_g_per_s": 0.44}
+MAX_G = GOALS["max_abs_error_g"]
 ALGORITHMS = ("paper_algorithm", "ours")
+
+
+def clump_floor(powder: str, doses: int) -> dict:
+    """What the sim's stated clump parameters (sim_hardware.powder) alone force on the max error.
+
+    The wall layer grows by stick/(1 - stick) g per g that lands and breaks off at a threshold
+    drawn from an exponential with mean clump_g; it is invisible to the load cell until it falls,
+    and it falls, all at once, only while the element turns. Thresholds being memoryless, the
+    layer present at any moment is itself exponential with mean clump_g, and the chance that it
+    breaks while the next x g is fed is 1 - exp(-k x / clump_g) whatever the feed rate. A dose
+    that is to end within MAX_G of the target must feed the stretch from 2 MAX_G to MAX_G short;
+    a layer over 3 MAX_G breaking there overshoots by more than MAX_G. So no controller does
+    better, per dose, than p_dose_floor = P(break in that stretch) x P(layer > 3 MAX_G)."""
+    p = POWDERS[powder]
+    if p.clump_g <= 0:
+        return {"clump_mean_g": 0.0, "p_clump_over_max": 0.0, "p_break_per_max_g": 0.0,
+                "p_dose_floor": 0.0, "p_run_floor": 0.0}
+    k = p.stick_fraction / (1.0 - p.stick_fraction)
+    p_break = 1.0 - math.exp(-k * MAX_G / p.clump_g)
+    p_dose = p_break * math.exp(-3.0 * MAX_G / p.clump_g)
+    return {"clump_mean_g": p.clump_g, "p_clump_over_max": math.exp(-MAX_G / p.clump_g),
+            "p_break_per_max_g": p_break, "p_dose_floor": p_dose, "p_run_floor": 1.0 - (1.0 - p_dose) ** doses}
 
 
 class DoseRig:
@@ -37,17 +66,44 @@ class DoseRig:
         self.lift = SimBackend(self.cell.lift, dt=0.1)
         self.powder, self.algorithm = powder, algorithm
         self.learner = InflightLearner()
+        self._watch(self.cell.shelves[0].bases[0])
         for device in (self.shelf, self.lift):
             device.open()
             device.request("TELEM", hz=0)
             device.run("HOME")
         self.shelf.request("RATE", sps=10 if algorithm == "paper_algorithm" else 80)
 
+    def _watch(self, base) -> None:
+        """Log, for the scoring only, when the truth landed and when the motor last stepped, by
+        wrapping this one base's methods; the physics is untouched."""
+        self.landed: list[tuple[float, float, float]] = []  # (start, end, grams); clumps start == end
+        self.clumps: list[tuple[float, float]] = []
+        self.last_step_t = 0.0
+        landings, drive = base.landings, base.drive
+
+        def logged_landings(t0, t1):
+            pieces, lumps = landings(t0, t1)
+            self.landed += pieces + [(lt, lt, g) for lt, g in lumps]
+            self.clumps += lumps
+            return pieces, lumps
+
+        def logged_drive(t0, dt, step_hz, rng, max_steps=math.inf):
+            steps = drive(t0, dt, step_hz, rng, max_steps)
+            if steps > 0:
+                self.last_step_t = t0 + steps / step_hz
+            return steps
+        base.landings, base.drive = logged_landings, logged_drive
+
+    def _landed_after(self, t: float) -> float:
+        return sum(g if a >= t else g * (b - t) / (b - a) for a, b, g in self.landed if b > t)
+
     def dose(self, target_g: float, dose_id: str) -> dict:
         s = self.shelf
         s.run("MOVE", slot=1, profile="scurve")
         s.run("EXTEND")
         s.run("TARE")
+        t0 = self.cell.shelves[0].sim_time
+        self.landed, self.clumps, self.last_step_t = [], [], t0
         if self.algorithm == "paper_algorithm":
             reply = s.run("DOSE", target=target_g, mode="constant", dose=dose_id)
         else:
@@ -59,8 +115,14 @@ class DoseRig:
         s.run("POUR", dose=dose_id)
         s.run("RETRACT")
         true_g = self.cell.bowl_contents()[dose_id]
+        # The last second before the fine feed stopped: a clump landing then ended the dose.
+        final_s = float(reply.get("stop_s", reply["t"])) - 1.0
+        late = [(t - t0, g) for t, g in self.clumps if t - t0 >= final_s]
+        clump_t, clump_g = max(late, key=lambda c: c[1]) if late else (math.nan, 0.0)
         return {"target_g": target_g, "true_g": true_g, "reading_g": float(reply["grams"]),
-                "t_s": float(reply["t"]), "topups": int(reply.get("topups", 0))}
+                "t_s": float(reply["t"]), "topups": int(reply.get("topups", 0)),
+                "after_stop_g": self._landed_after(self.last_step_t), "after_done_g": self._landed_after(t0 + float(reply["t"])),
+                "last_step_s": self.last_step_t - t0, "clump_g": clump_g, "clump_s": clump_t}
 
     @property
     def sim_time(self) -> float:
@@ -105,6 +167,7 @@ def run(smoke: bool, seeds=(11,)) -> dict:
         for seed in seeds:
             for i, powder in enumerate(powders):
                 records, spent = run_doses(algorithm, powder, targets, repeats, seed=seed + i)
+                records = [dict(r, seed=seed) for r in records]
                 sim_s += spent
                 everything += records
                 by_powder[powder] += records
@@ -117,6 +180,20 @@ def run(smoke: bool, seeds=(11,)) -> dict:
         results[algorithm] = score(everything)
         for key, value in results[algorithm].items():
             figures[f"{algorithm}.{key}"] = value
+        if algorithm == "ours":
+            ours_by_powder = by_powder
+    over = [r for records in ours_by_powder.values() for r in records if abs(r["true_g"] - r["target_g"]) > MAX_G]
+    for i, r in enumerate(over):
+        figures[f"ours.over_max.{i}"] = (
+            f"{r['powder']} {r['target_g']:g} g seed {r['seed']}: {r['true_g'] - r['target_g']:+.3f} g; "
+            f"{r['after_stop_g']:.3f} g landed after the last motor step, {r['after_done_g']:.3f} g after 'done'; "
+            + (f"a {r['clump_g']:.3f} g clump landed {r['clump_s'] - r['last_step_s']:+.2f} s from the last step"
+               if r["clump_g"] > 0 else "no clump at the end") + f"; {r['topups']} top-ups")
+    for powder, records in ours_by_powder.items():
+        for key, value in clump_floor(powder, len(records)).items():
+            figures[f"ours.{powder}.clump.{key}"] = value
+        figures[f"ours.{powder}.clump.late_over_max_doses"] = sum(r["clump_g"] > MAX_G for r in records)
+        figures[f"ours.{powder}.over_max_doses"] = sum(abs(r["true_g"] - r["target_g"]) > MAX_G for r in records)
     for key, goal in GOALS.items():
         ours = results["ours"][key]
         figures[f"ours.{key}.goal"] = goal
@@ -142,8 +219,29 @@ def _table(figures: dict) -> None:
     powders = figures["powders"].split(",")
     rows = [[p, figures[f"paper_algorithm.{p}.mean_abs_error_g"], figures[f"ours.{p}.mean_abs_error_g"],
              figures[f"ours.{p}.max_abs_error_g"], figures[f"paper_algorithm.{p}.discharge_g_per_s"],
-             figures[f"ours.{p}.discharge_g_per_s"]] for p in powders]
-    print_table("Per powder", ["powder", "paper alg |err|", "ours |err|", "ours max", "paper alg g/s", "ours g/s"], rows)
+             figures[f"ours.{p}.discharge_g_per_s"], figures[f"ours.{p}.over_max_doses"],
+             figures[f"ours.{p}.clump.late_over_max_doses"], f"{100 * figures[f'ours.{p}.clump.p_dose_floor']:.1f} %"]
+            for p in powders]
+    print_table("Per powder", ["powder", "paper alg |err|", "ours |err|", "ours max", "paper alg g/s", "ours g/s",
+                               f"ours > {MAX_G:g} g", f"end clump > {MAX_G:g} g", "clump floor per dose"], rows)
+    over = [figures[k] for k in sorted((k for k in figures if k.startswith("ours.over_max.")),
+                                       key=lambda k: int(k.rsplit(".", 1)[1]))]
+    if over:
+        print(f"\nOurs' doses off by more than {MAX_G:g} g (simulation truth):")
+        for line in over:
+            print(f"  {line}")
+    for p in powders:
+        c = {k: figures[f"ours.{p}.clump.{k}"] for k in ("clump_mean_g", "p_clump_over_max", "p_break_per_max_g",
+                                                        "p_dose_floor", "p_run_floor")}
+        if c["p_run_floor"] < 0.25:
+            continue
+        n = figures[f"ours.{p}.doses"]
+        print(f"\n{p}: a max of {MAX_G:g} g is out of reach of any controller. Its clumps average "
+              f"{c['clump_mean_g']:.2f} g ({100 * c['p_clump_over_max']:.0f} % over {MAX_G:g} g); the wall layer is "
+              f"unseen until it falls, whole, while the element turns, with {100 * c['p_break_per_max_g']:.0f} % "
+              f"chance in any {MAX_G:g} g fed. Even a controller that knew the layer would miss by more than "
+              f"{MAX_G:g} g in {100 * c['p_dose_floor']:.1f} % of doses, i.e. in {100 * c['p_run_floor']:.0f} % of "
+              f"runs of {n} doses (see clump_floor).")
     seeds = figures["seeds"].split(",")
     if len(seeds) > 1:
         rows = [[s, p] + [figures[f"{a}.seed{s}.{p}.{k}"] for a in ALGORITHMS

@@ -146,8 +146,8 @@ class CoarseFine:
     itself far short goes back to coarse. lead_s, inflight_s and fresh_g_per_s are learned per
     powder (InflightLearner); rates are measured from the readings, so the compensation follows
     the powder's slow-down during a dose. After the stop the motor stays off until the reading
-    is stable (settle_s at least); a settled reading more than tolerance_g short gets a top-up
-    burst sized by the same model.
+    is stable and lead_s has passed (the pipe's slide after a stop), settle_s at least; a settled
+    reading more than tolerance_g short gets a top-up burst sized by the same model.
     """
 
     name = "coarse_fine"
@@ -205,7 +205,11 @@ class CoarseFine:
                 return Drive(self.fine_hz, self._burst_left)
             return self._quiet(t)
         if self.phase == "settle" and t - self._t_quiet >= self.settle_s and self.gate.push(t, grams):
-            return self._decide()
+            # After a stop the pipe slides on for up to its whole transit time, and a fine-feed
+            # trickle is too slow for the gate's band to see: until lead_s has passed, a stable
+            # reading may still grow, and a top-up or "done" decided on it would be misjudged.
+            if t - self._t_quiet >= self.lead_s:
+                return self._decide()
         return STOP
 
     def _smoothed(self, t: float, grams: float) -> float:

@@ -159,3 +159,24 @@ def test_learner_moves_towards_observations_within_limits_and_round_trips():
     assert learner.params("granule") == learner.default  # powders do not mix
     clone = InflightLearner.from_dict(json.loads(json.dumps(learner.to_dict())))
     assert clone.params("reference") == learner.params("reference") and clone.table["reference"]["n"] == 4
+
+
+@pytest.mark.parametrize("seed", [6, 7])
+def test_the_settled_reading_waits_out_the_pipes_transit_after_a_stop(seed):
+    # After the stop the pipe trickles on at 0.03 g/s for 1.8 s, too slowly for the stable-reading
+    # band; the reading the controller decides on must still include all of it.
+    rng = np.random.default_rng(seed)
+    c = CoarseFine(1.0, lead_s=2.0, settle_s=0.3)
+    t = 0.0
+    c.update(t, 1.0)
+    while c.phase != "settle":  # at the target from the start: cut, then stop at once
+        t += PERIOD
+        c.update(t, 1.0)
+    t_stop = t
+    while not c.done and t < t_stop + 5.0:
+        t += PERIOD
+        grams = 1.0 + 0.03 * min(t - t_stop, 1.8) + rng.normal(0.0, 0.005)
+        assert c.update(t, grams) == STOP
+    assert c.done and c.topups == 0
+    assert t >= t_stop + c.lead_s
+    assert c.settled_g == pytest.approx(1.0 + 0.03 * 1.8, abs=0.01)
