@@ -33,6 +33,7 @@ from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import ClawCalibration, WeightReading
 from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibration
 from dispense_tools.device_node import TELEMETRY, DeviceNode
+from dispense_tools.spin import spin
 from master_node.formulary import DATA_DIR
 
 Result = FillPacketWithHerb.Result
@@ -293,7 +294,7 @@ def main(args=None):
         node = ClawCellNode()
         executor = MultiThreadedExecutor(num_threads=8)
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -21,6 +21,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
+from dispense_tools.spin import spin
+
 CLOCK_TOPIC = "/clock"
 # As rclpy's own time source subscribes: only the newest time matters.
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -53,7 +55,7 @@ class ClockThread:
 
     def _spin(self) -> None:
         try:
-            self._executor.spin()
+            spin(self._executor)
         except ExternalShutdownException:
             pass  # the context was shut down (Ctrl-C, SIGTERM): nothing is left to follow
 

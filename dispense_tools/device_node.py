@@ -102,6 +102,7 @@ class DeviceNode(LifecycleNode):
         self._stock_low = low_stock(msg.items, self._stock_prefix)
 
     def destroy_node(self):
+        self._close_backend()  # first: its reader thread publishes on this node
         self._clock_thread.close()
         if self.journal is not None:
             self.journal.close()
@@ -127,9 +128,15 @@ class DeviceNode(LifecycleNode):
     # -- lifecycle ----------------------------------------------------------------------
     def _on_driver_event(self, event) -> None:
         # The serial reader thread outlives the context at shutdown (a signal ends the context
-        # before main() closes the port); what arrives after that has nowhere to go.
-        if self.context.ok():
+        # before main() closes the port); what arrives after that, or while it ends, has nowhere
+        # to go.
+        if not self.context.ok():
+            return
+        try:
             self.on_telemetry(event)
+        except Exception:
+            if self.context.ok():
+                raise
 
     def _autostart(self):
         self._autostart_timer.cancel()

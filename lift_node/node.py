@@ -16,6 +16,7 @@ from dispense_msgs.action import BringBowlToShelf
 from dispense_msgs.msg import AxisState, BowlContents
 from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
+from dispense_tools.spin import spin
 from lift_node.bowl import LiftSchedule
 from lift_node.driver import LiftDriver
 
@@ -132,7 +133,7 @@ def main(args=None):
         node = LiftNode()
         executor = MultiThreadedExecutor(num_threads=8)
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -24,6 +24,7 @@ from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Invent
                                Prescription, PrescriptionStatus, SimTruth)
 from dispense_msgs.srv import GetClawCalibration, GetInventory, Refill, SetClawCalibration
 from dispense_tools.action_client import ActionClient
+from dispense_tools.spin import spin
 from master_node.dispatcher import DeviceResult, Dispatcher, StatusUpdate
 from master_node.formulary import DATA_DIR, HERB_QUEUE, Formulary, FormularyError
 from master_node.planning import PlanConfig
@@ -404,7 +405,7 @@ def main(args=None):
         node = MasterNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

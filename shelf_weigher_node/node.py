@@ -18,6 +18,7 @@ from dispense_msgs.msg import AxisState, WeightReading
 from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.action_client import ActionClient
 from dispense_tools.device_node import TELEMETRY, DeviceNode
+from dispense_tools.spin import spin
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
 from shelf_weigher_node.sequence import DEVICE_FAULT, DispenseRequest, DispenseSequence, SequenceError
 from shelf_weigher_node.spoon import SpoonWatch
@@ -207,7 +208,7 @@ def main(args=None):
         node = ShelfWeigherNode()
         executor = MultiThreadedExecutor(num_threads=8)
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -30,6 +30,7 @@ from std_srvs.srv import Trigger
 
 from dispense_msgs.msg import SimTruth
 from dispense_msgs.srv import InjectFault
+from dispense_tools.spin import spin
 from sim_hardware.cell_config import SimCell, load_sim_cell
 from sim_hardware.pty_host import PtyHost
 
@@ -150,7 +151,7 @@ def main(argv=None):
                                + ", ".join(f"{k} on {v}" for k, v in host.ports.items()))
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

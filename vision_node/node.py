@@ -23,6 +23,7 @@ from std_srvs.srv import Trigger
 
 from dispense_msgs.srv import FindGraspRegion
 from dispense_tools.clock_thread import ClockThread
+from dispense_tools.spin import spin
 from master_node.formulary import DATA_DIR
 from vision_node.locate import locate
 from vision_node.stereo import Intrinsics
@@ -152,7 +153,7 @@ def main(args=None):
         node = VisionNode()
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
