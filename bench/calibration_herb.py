@@ -18,6 +18,17 @@ whole claw were each tried: the last brings Table 4's grasps and times near the 
 (interpolation 1.56 grasps, 18:48) but lowers refinement's R² to 0.89 and reverses least
 squares against refinement, so none was kept. Over eight seeds the lowest method per herb
 matches the paper's in 23 of 36 cases; two seeds, as here, are too few to judge it per herb.
+
+Table 4 against Table 3: the paper's own figures need more scatter when dispensing than when
+calibrating (refinement's R² of 0.94 is about 0.8 g at 5-15 g, under which +-2 g would take about
+1.01 grasps per packet, not 1.30). The calibration grasps meet a raked drawer; the dispensing ones
+a drawer as filled and handled, whose packing varies from place to place (sim_hardware/herbs.py,
+PACKING_SIGMA): the grams of a fixed-depth grasp follow it, and the densest-ROI scan (§2.4) leans
+towards the tighter-packed places. Raked drawers are evenly packed and the packing field draws from
+a generator of its own, so Table 3 is unchanged to the last digit; Table 4 went from 1.16 / 1.21 /
+1.19 grasps and 979 / 1011 / 990 s to 1.46 / 1.42 / 1.38 grasps and 1098 / 1086 / 1063 s. Tip
+depth scattered by the share of pushed-aside pieces under the claw (§3.2, "affected the depth of
+retrieval") was tried first: at a plausible size it moved the grasps by less than the seed noise.
 """
 import argparse
 import copy

@@ -29,6 +29,20 @@ CLAW_MAX_W_MM = 130.0  # assumption: widest opening, a little above the 115 mm t
 # assumption: a jaw edge closing on a piece scoops it in when most of it is inside and shoves it out
 # when most is outside, with a fuzzy band in between (slope of capture chance against covered share)
 EDGE_STEEPNESS = 5.0
+# A drawer as filled and handled (not raked) is packed unevenly: places where pieces settled and
+# interlocked sit near the tapped density, places where they were poured or stirred near the loose
+# one. PACKING_SIGMA is the lognormal spread of the local bulk density about its mean over such a
+# drawer (smooth over a few claw footprints, as the heap profile). The claw takes a layer of fixed
+# depth, so its grams follow the local density: dispensing-time scatter that the §3.1 calibration,
+# made on a raked drawer (even packing, what eq. 2 assumes, §2.3), does not see. Value calibrated
+# with the paper's own three methods on Table 4 (their grasps per herb-packet and times); the paper
+# itself implies such a scatter: refinement's Table 3 R² of 0.94 means about 0.8 g of scatter at
+# 5-15 g, under which a +-2 g loop would need about 1.01 grasps per packet; Table 4's 1.30 needs
+# about 1.8-1.9 g. Plausibility: +-1 sigma spans a density ratio of exp(0.5) = 1.65, the Hausner
+# ratio (tapped / loose bulk density) of the "very, very poor" flow class (> 1.60) of USP <1174>
+# (Ph. Eur. 2.9.36), where irregular, elongated, interlocking particles such as cut herb pieces fall.
+PACKING_SIGMA = 0.25
+LEVEL_UNEVENNESS = 0.05  # heap unevenness of a raked drawer (Drawer.level): flat, evenly packed
 SURFACE_CELL_MM = 4.0  # resolution of the bed surface height map (assumption: below the smallest piece)
 
 
@@ -228,6 +242,9 @@ class Drawer:
     def __init__(self, herb: Herb, stock_g: float, rng: np.random.Generator, unevenness: float = 0.3):
         self.herb = herb
         self.rng = rng
+        # The packing field draws from a child generator (spawning does not advance `rng`), so the
+        # rest of the drawer's randomness is the same with or without it.
+        self._packing_rng = rng.spawn(1)[0]
         self.pieces = self._new_pieces(stock_g)
         self._lay(unevenness)
 
@@ -249,25 +266,31 @@ class Drawer:
         """Lay all pieces as a bed: a grid of cells about one piece across, each holding a column
         of pieces whose height follows a smooth random heap profile. A piece takes a share of its
         column's height in proportion to its mass, so a slice of the bed holds the bulk density's
-        grams whatever the pieces weigh, and stratified positions keep the count in a region near
-        its mean, as in a packed bed (a Poisson scatter would overstate the granular noise)."""
+        grams whatever the pieces weigh (times the column's packing, PACKING_SIGMA, unless raked),
+        and stratified positions keep the count in a region near its mean, as in a packed bed (a
+        Poisson scatter would overstate the granular noise)."""
         h, p = self.herb, self.pieces
         cell = np.sqrt(h.length_mm * h.width_mm * np.pi / 4 / 0.8)  # assumption: 80 % area cover per layer
         nx, ny = max(1, int(DRAWER_W_MM // cell)), max(1, int(DRAWER_L_MM // cell))
         heap = np.clip(1 + unevenness * _smooth_field(self.rng, (ny, nx), (3, 3)), 0.15, None).ravel()
+        packing = np.ones(len(heap))  # local bulk density over the herb's mean: raked drawers are even
+        if unevenness > LEVEL_UNEVENNESS:
+            field_ = _smooth_field(self._packing_rng, (ny, nx), (3, 3)).ravel()
+            packing = np.exp(PACKING_SIGMA * field_ - PACKING_SIGMA ** 2 / 2)
         n = len(p)
-        expected = n * heap / heap.sum()
-        counts = np.floor(expected).astype(int)
-        if n > counts.sum():
-            rest = expected - counts
-            counts[self.rng.choice(len(heap), n - counts.sum(), replace=False, p=rest / rest.sum())] += 1
+        counts = self._counts(n * heap / heap.sum(), self.rng)
+        if unevenness > LEVEL_UNEVENNESS:
+            # A column holds grams in proportion to its height (the heap) times its packing. The
+            # even counts above are drawn all the same, so `rng` advances as it does for a raked drawer.
+            counts = self._counts(n * heap * packing / (heap * packing).sum(), self._packing_rng)
         order = self.rng.permutation(n)
         cell_of = np.repeat(np.arange(len(heap)), counts)
         cx, cy = (cell_of % nx), (cell_of // nx)
         sx, sy = DRAWER_W_MM / nx, DRAWER_L_MM / ny
         p.x[order] = (cx + self.rng.random(n)) * sx
         p.y[order] = (cy + self.rng.random(n)) * sy
-        share = p.mass[order] / (h.bulk_g_cm3 * 1e-3 * sx * sy)  # column height each piece takes
+        # column height each piece takes at its column's packing (the surface follows the heap)
+        share = p.mass[order] / (h.bulk_g_cm3 * packing[cell_of] * 1e-3 * sx * sy)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         total = np.concatenate([[0.0], np.cumsum(share)])  # height of everything laid before
         below = total[:-1] - np.repeat(total[starts], counts)
@@ -277,9 +300,19 @@ class Drawer:
         p.pushed[:] = 0
         self._surface = None
 
+    @staticmethod
+    def _counts(expected: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Whole pieces per column: the expected counts rounded down, the rest spread by chance."""
+        counts = np.floor(expected).astype(int)
+        n = int(round(expected.sum()))
+        if n > counts.sum():
+            rest = expected - counts
+            counts[rng.choice(len(expected), n - counts.sum(), replace=False, p=rest / rest.sum())] += 1
+        return counts
+
     def level(self) -> None:
         """The operator raking the drawer flat and even (as before the §3.1 calibration runs)."""
-        self._lay(unevenness=0.05)
+        self._lay(unevenness=LEVEL_UNEVENNESS)
 
     # -- state ---------------------------------------------------------------------------------
     @property

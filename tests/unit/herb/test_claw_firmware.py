@@ -128,7 +128,7 @@ def test_remove_takes_back_and_return_puts_in_drawer(host):
     host.run("RETURN", drawer="d2")
     dest = [t for t in host.fw.truth() if t["destination"] == "drawer:d2"]
     assert dest and host.fw.world.at_slot[2].physics.grams == pytest.approx(stock + dest[0]["true_g"])
-    assert dest[0]["true_g"] <= held + 1e-9
+    assert dest[0]["true_g"] <= held + 5e-5  # the ground truth is recorded to 4 decimals
 
 
 def test_grasp_errors(host):
