@@ -66,7 +66,7 @@ class ShelfWeigherNode(DeviceNode):
     def activate_device(self):
         self.sequence = DispenseSequence(self.driver, shelf=self.param("shelf"), slots=self.param("slots"),
                                          bring_bowl=self._bring_bowl, release_bowl=self._release_bowl,
-                                         log=self.get_logger(), journal=self.journal)
+                                         log=self.get_logger(), journal=self.journal, spoon=self._spoon)
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
         self.driver.set_rates(sps=self.param("sample_rate_sps"), telemetry_hz=self.param("telemetry_hz"))
@@ -106,7 +106,8 @@ class ShelfWeigherNode(DeviceNode):
         turned = self._spoon.push(sample.t, sample.grams, sample.stable, idle=not self._busy.locked())
         shelf = self.param("shelf")
         if turned:
-            self.raise_fault(DEVICE_FAULT, f"shelf {shelf}: the spoon reads {sample.grams:+.2f} g between doses "
+            self.raise_fault(DEVICE_FAULT, f"shelf {shelf}: the spoon reads {sample.grams - self._spoon.zero_g:+.2f} g "
+                                           "between doses "
                                            "(powder left in it, or load-cell drift): empty it by hand and check "
                                            "the load cell; the shelf serves again once the spoon reads empty")
         elif turned is False:

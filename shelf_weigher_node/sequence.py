@@ -80,7 +80,7 @@ class DispenseOutcome:
 class DispenseSequence:
     def __init__(self, driver, shelf: int, slots: int, bring_bowl: Callable, release_bowl: Callable,
                  learner: InflightLearner | None = None, log=None, move_timeout_s: float = 60.0,
-                 journal=None):
+                 journal=None, spoon=None):
         self.driver = driver
         self.shelf = shelf
         self.slots = slots
@@ -90,6 +90,7 @@ class DispenseSequence:
         self.log = log
         self.move_timeout_s = move_timeout_s
         self.journal = journal  # dispense_common.journal.DoseJournal, or None: memory only
+        self.spoon = spoon  # shelf_weigher_node.spoon.SpoonWatch (the resting spoon's zero), or None
         self.finished: dict[str, DispenseOutcome] = {}
         self.last_summary = ""
         self.weight_stable = True
@@ -216,10 +217,10 @@ class _Steps:
         self.enter(PHASE_MOVING)
 
     def check_spoon_empty(self) -> None:
-        grams = self.driver.status().grams
+        grams = self.driver.status().grams - (self.seq.spoon.zero_g if self.seq.spoon is not None else 0.0)
         if abs(grams) > EMPTY_SPOON_BAND_G:
             raise SequenceError(DEVICE_FAULT, f"shelf {self.seq.shelf}: the spoon should be empty but the load "
-                                              f"cell reads {grams:+.2f} g (powder left by an earlier dose, or "
+                                              f"cell reads {grams:+.2f} g off its zero (powder left by an earlier dose, or "
                                               "load-cell drift); empty the spoon and check the load cell")
 
     def check_zero_after_pour(self) -> None:
@@ -247,6 +248,8 @@ class _Steps:
         self.extended = True
         self.took(self.driver.extend(cancel=self.cancel).t)
         self.took(self.driver.tare(cancel=self.cancel).t)
+        if self.seq.spoon is not None:
+            self.seq.spoon.tared()
 
     def discharge(self) -> None:
         self.enter(PHASE_DISCHARGING)

@@ -1,5 +1,6 @@
 """The shelf's watch over its resting spoon (shelf_weigher_node.spoon)."""
 import numpy as np
+import pytest
 
 from shelf_weigher_node.spoon import HOLD_S, SpoonWatch
 
@@ -53,3 +54,24 @@ def test_a_dose_running_is_not_a_resting_spoon():
 def test_drift_below_zero_is_dirty_too():
     watch = SpoonWatch()
     assert feed(watch, [-0.3] * 40)[0][1] is True
+
+
+def test_a_slow_zero_drift_is_followed_for_hours_but_a_step_of_residue_on_top_of_it_is_not():
+    watch = SpoonWatch()
+    drift_g_per_s = 1e-5  # the simulated cell's warm-up drift (sim_hardware/loadcell.py)
+    hours = 5
+    n = round(hours * 3600 / PERIOD_S)
+    readings = [drift_g_per_s * k * PERIOD_S + g for k, g in enumerate(noise(n, seed=6))]
+    assert feed(watch, readings) == []
+    assert watch.zero_g == pytest.approx(drift_g_per_s * hours * 3600, abs=0.02)  # 0.18 g followed
+    t0 = n * PERIOD_S
+    residue = [watch.zero_g + 0.15 + g for g in noise(100, seed=7)]
+    assert [turn for _, turn in feed(watch, residue, t0=t0)] == [True]
+
+
+def test_a_tare_sets_the_zero_again():
+    watch = SpoonWatch()
+    feed(watch, [0.05] * 600)  # a minute at 0.05 g, within the band: the zero creeps towards it
+    assert 0.0 < watch.zero_g < 0.05
+    watch.tared()
+    assert watch.zero_g == 0.0
