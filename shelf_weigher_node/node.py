@@ -107,9 +107,8 @@ class ShelfWeigherNode(DeviceNode):
         shelf = self.param("shelf")
         if turned:
             self.raise_fault(DEVICE_FAULT, f"shelf {shelf}: the spoon reads {sample.grams - self._spoon.zero_g:+.2f} g "
-                                           "between doses "
-                                           "(powder left in it, or load-cell drift): empty it by hand and check "
-                                           "the load cell; the shelf serves again once the spoon reads empty")
+                                           "between doses (powder left in it, or load-cell drift): empty it by hand "
+                                           "and check the load cell; the shelf serves again once the spoon reads empty")
         elif turned is False:
             self.clear_fault(f"shelf {shelf}: the spoon reads empty again; back in service")
 

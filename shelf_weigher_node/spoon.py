@@ -31,7 +31,6 @@ class SpoonWatch:
         self.hold_s = hold_s
         self.track_g_per_s = track_g_per_s
         self.dirty = False
-        self.grams = 0.0  # the reading that decided the last turn
         self.zero_g = 0.0  # what the empty spoon reads now, drift included
         self._since: float | None = None  # controller time the reading crossed to the other side
         self._t_last: float | None = None  # last resting sample, for the tracking rate
@@ -58,5 +57,5 @@ class SpoonWatch:
             self._since = t
         if t - self._since < self.hold_s:
             return None
-        self.dirty, self.grams, self._since = not self.dirty, grams, None
+        self.dirty, self._since = not self.dirty, None
         return self.dirty
