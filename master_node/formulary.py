@@ -1,10 +1,11 @@
 """The formulary: medicines, incompatibility rules, the cells' containers and their stock.
 
 An SQLite database seeded from the pharmacist-readable YAML files in master_node/data/.
-Reference data (medicines, aliases, rules) is reloaded from the YAML every time the database is
-opened, so a corrected dose range takes effect at the next start. Containers carry live stock
-and are seeded only while the containers table is empty; after that the database is the truth
-and refills go through `refill()`.
+Reference data (medicines, aliases, rules) is read from the YAML at every start, so a corrected
+dose range takes effect at the next start, and is kept in memory: every intake resolves every
+rule's names, and doing that through SQL was most of the validation's time. Containers carry
+live stock and are seeded only while the containers table is empty; after that the database is
+the truth and refills go through `refill()`.
 """
 import dataclasses
 import difflib
@@ -156,17 +157,10 @@ def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
 
 
 _SCHEMA = """
-CREATE TABLE IF NOT EXISTS medicines (
-    code TEXT PRIMARY KEY, english TEXT NOT NULL, zh_hant TEXT NOT NULL, zh_hans TEXT NOT NULL,
-    pinyin TEXT NOT NULL, latin TEXT NOT NULL, forms TEXT NOT NULL, dose_min_g REAL NOT NULL,
-    dose_max_g REAL NOT NULL, dose_source TEXT NOT NULL, toxicity TEXT NOT NULL,
-    granule_ratio REAL, note TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS aliases (alias TEXT PRIMARY KEY, code TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS rules (
-    id TEXT PRIMARY KEY, family TEXT NOT NULL, title TEXT NOT NULL, a TEXT NOT NULL,
-    b TEXT NOT NULL, source TEXT NOT NULL
-);
+-- Reference data lived here before it was kept in memory; a stale copy would mislead a reader.
+DROP TABLE IF EXISTS medicines;
+DROP TABLE IF EXISTS aliases;
+DROP TABLE IF EXISTS rules;
 CREATE TABLE IF NOT EXISTS containers (
     id TEXT PRIMARY KEY, cell TEXT NOT NULL, form TEXT NOT NULL, medicine_code TEXT NOT NULL,
     tag TEXT NOT NULL, shelf INTEGER, slot INTEGER, capacity_g REAL NOT NULL,
@@ -185,8 +179,6 @@ CREATE TABLE IF NOT EXISTS discharge_states (
 );
 """
 
-_MEDICINE_COLUMNS = [f.name for f in dataclasses.fields(Medicine)]
-
 
 class Formulary:
     def __init__(self, path: str = ":memory:", data_dir: pathlib.Path = DATA_DIR,
@@ -196,10 +188,12 @@ class Formulary:
         self.policy = load_policy(data_dir)
         medicines = _load_medicines(data_dir / "medicines.yaml")
         rules = _load_rules(data_dir / "incompatibilities.yaml")
+        self._medicines = {med.code: med for med, _ in medicines}
+        self._aliases = _aliases(medicines)
+        self._rules = sorted(rules, key=lambda r: r.id)
         self._db = open_database(path)
         self._db.executescript(f"BEGIN; {_SCHEMA} COMMIT;")
         with transaction(self._db):
-            self._store_reference(medicines, rules)
             if not self._db.execute("SELECT 1 FROM containers LIMIT 1").fetchone():
                 for path in cell_files(data_dir):
                     self._seed_containers(_load_containers(path))
@@ -212,35 +206,28 @@ class Formulary:
 
     def lookup(self, name: str) -> Medicine | None:
         """The medicine a prescriber's name, code, pinyin, Latin or Chinese name means."""
-        row = self._db.execute("SELECT code FROM aliases WHERE alias = ?",
-                               (normalise_name(name),)).fetchone()
-        return self.medicine(row["code"]) if row else None
+        code = self._aliases.get(normalise_name(name))
+        return self._medicines[code] if code else None
 
     def suggest(self, name: str, limit: int = 3) -> list[Medicine]:
         """Medicines whose names are close to a name the formulary does not know."""
         key = normalise_name(name)
         if not key or len(key) > 64:  # SequenceMatcher is quadratic; long input is not a name
             return []
-        aliases = {r["alias"]: r["code"] for r in self._db.execute("SELECT alias, code FROM aliases")}
         codes = []
-        for alias in difflib.get_close_matches(key, list(aliases), n=4 * limit, cutoff=0.6):
-            if aliases[alias] not in codes:
-                codes.append(aliases[alias])
+        for alias in difflib.get_close_matches(key, list(self._aliases), n=4 * limit, cutoff=0.6):
+            if self._aliases[alias] not in codes:
+                codes.append(self._aliases[alias])
         return [self.medicine(code) for code in codes[:limit]]
 
     def medicine(self, code: str) -> Medicine:
-        row = self._db.execute("SELECT * FROM medicines WHERE code = ?", (code,)).fetchone()
-        if row is None:
-            raise KeyError(code)
-        return _medicine_from_row(row)
+        return self._medicines[code]
 
     def medicines(self) -> list[Medicine]:
-        return [_medicine_from_row(r) for r in self._db.execute("SELECT * FROM medicines ORDER BY code")]
+        return [self._medicines[code] for code in sorted(self._medicines)]
 
     def rules(self) -> list[Rule]:
-        return [Rule(r["id"], r["family"], r["title"], tuple(json.loads(r["a"])),
-                     tuple(json.loads(r["b"])), r["source"])
-                for r in self._db.execute("SELECT * FROM rules ORDER BY id")]
+        return list(self._rules)
 
     def rule_codes(self, names: tuple[str, ...]) -> set[str]:
         """Codes of the formulary medicines a rule group names (unknown names are skipped)."""
@@ -353,25 +340,6 @@ class Formulary:
             " time) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
             (container_id, kind, grams, after, lot, operator, dose_id, self._clock()))
 
-    def _store_reference(self, medicines: list[tuple[Medicine, tuple[str, ...]]],
-                         rules: list[Rule]) -> None:
-        for table in ("medicines", "aliases", "rules"):
-            self._db.execute(f"DELETE FROM {table}")
-        for med, _ in medicines:
-            values = dataclasses.asdict(med)
-            values["forms"] = json.dumps(list(med.forms))
-            self._db.execute(
-                f"INSERT INTO medicines ({', '.join(_MEDICINE_COLUMNS)}) VALUES"
-                f" ({', '.join('?' for _ in _MEDICINE_COLUMNS)})",
-                [values[c] for c in _MEDICINE_COLUMNS])
-        for alias, code in _aliases(medicines).items():
-            self._db.execute("INSERT INTO aliases (alias, code) VALUES (?, ?)", (alias, code))
-        for rule in rules:
-            self._db.execute(
-                "INSERT INTO rules (id, family, title, a, b, source) VALUES (?, ?, ?, ?, ?, ?)",
-                (rule.id, rule.family, rule.title, json.dumps(list(rule.a), ensure_ascii=False),
-                 json.dumps(list(rule.b), ensure_ascii=False), rule.source))
-
     def _seed_containers(self, containers: list[Container]) -> None:
         for box in containers:
             self._db.execute(
@@ -481,12 +449,6 @@ def _container(entry, container_id, cell, form, shelf, slot, hsv) -> Container:
     if not 0 <= box.stock_g <= box.capacity_g:
         raise FormularyError(f"{container_id}: stock {box.stock_g} g outside 0..{box.capacity_g} g")
     return box
-
-
-def _medicine_from_row(row) -> Medicine:
-    values = {c: row[c] for c in _MEDICINE_COLUMNS}
-    values["forms"] = tuple(json.loads(values["forms"]))
-    return Medicine(**values)
 
 
 def _container_from_row(row) -> Container:
