@@ -32,11 +32,12 @@ retrieval") was tried first: at a plausible size it moved the grasps by less tha
 """
 import argparse
 import copy
+import functools
 import time
 
 import numpy as np
 
-from bench.common import print_table, write_results
+from bench.common import parallel_map, print_table, write_results
 from claw_cell_node import calibration as cal
 from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, Motion
 from claw_cell_node.retrieval import PAPER, Scan, Strategy, dispense_herb
@@ -305,6 +306,12 @@ def table4(models: dict, seed: int, strategy: Strategy = PAPER, motion: Motion =
     return out
 
 
+def _table4_job(job, herbs, packets) -> dict:
+    """One Table 4 run for `parallel_map`: (width models, seed) -> table4's answer. The run
+    refines its own copy of the models, as every run starts from the calibration's."""
+    models, seed = job
+    return table4(copy.deepcopy(models), seed, herbs=herbs, packets=packets)
+
 
 def _mean(values) -> float:
     return float(np.mean(values)) if len(values) else float("nan")
@@ -319,7 +326,7 @@ def calibrate(smoke: bool) -> tuple[list[dict], tuple[str, ...]]:
     herbs = ("barbary_wolfberry",) if smoke else tuple(k for k, _, _ in YI_GUAN_JIAN)
     seeds = (1,) if smoke else (1, 2)
     iterations = 1 if smoke else cal.PAPER_ITERATIONS
-    return [table3(seed, herbs, iterations) for seed in seeds], herbs
+    return parallel_map(functools.partial(table3, herbs=herbs, iterations=iterations), seeds), herbs
 
 
 def dispensing_seeds(smoke: bool) -> tuple[int, ...]:
@@ -358,13 +365,15 @@ def run(smoke: bool = False) -> dict:
 
     sim_s = 0.0
     t4 = {}
+    jobs = [({h: experiments[i % len(experiments)][h][m] for h in herbs}, seed)
+            for m in PAPER_METHODS for i, seed in enumerate(seeds4)]
+    runs = iter(parallel_map(functools.partial(_table4_job, herbs=herbs, packets=packets), jobs))
     for m in PAPER_METHODS:
         err = {h: [] for h in herbs}
         cycles = {h: [] for h in herbs}
         times = []
-        for i, seed in enumerate(seeds4):
-            exp = experiments[i % len(experiments)]
-            res = table4({h: copy.deepcopy(exp[h][m]) for h in herbs}, seed, herbs=herbs, packets=packets)
+        for _ in seeds4:
+            res = next(runs)
             times.append(res["exec_time_s"])
             for h in herbs:
                 err[h] += np.abs(res[h]["errors"]).tolist()

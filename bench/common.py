@@ -1,5 +1,8 @@
-"""Shared output helpers for the benchmarks: one table format and flat JSON results."""
+"""Shared helpers for the benchmarks: one table format, flat JSON results, and runs spread
+over the machine's cores."""
 import json
+import multiprocessing
+import os
 import pathlib
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
@@ -27,3 +30,13 @@ def print_table(title: str, header: list[str], rows: list[list]) -> None:
     print("  ".join("-" * w for w in widths))
     for row in cells:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths)))
+
+
+def parallel_map(fn, args: list) -> list:
+    """[fn(a) for a in args], one process per core. For the simulation-only benchmarks: each run
+    builds its own simulated cell from its own seed, so the figures are those of a serial run."""
+    workers = min(len(args), os.cpu_count() or 1)
+    if workers <= 1:
+        return [fn(a) for a in args]
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        return pool.map(fn, args, chunksize=1)
