@@ -68,7 +68,7 @@ class ClawCellNode(DeviceNode):
                       "the §3.1 grasp-volume experiment's fits per herb, used when the master has none")
         self._declare("master_namespace", "/master", "namespace of the master's calibration services")
         self._declare("vision_service", "find_grasp_region", "the vision node's FindGraspRegion service")
-        self._declare("telemetry_hz", 5.0, "pan weight telemetry to the host, Hz")
+        self._declare("telemetry_hz", 5.0, "pan weight telemetry to the host while it works, Hz")
         self._declare("signer_id", "claw_cell", "the id the master trusts this cell's key under")
         self._declare("signing_key", "", "private key (PEM) that signs refined calibrations; "
                                          "empty: unsigned, for a master with authentication off")
@@ -96,7 +96,7 @@ class ClawCellNode(DeviceNode):
         return ClawDriver(backend)
 
     def activate_device(self):
-        self.driver.set_telemetry(self.param("telemetry_hz"))
+        self.driver.set_telemetry(self.param("telemetry_hz"), self.param("idle_telemetry_hz"))
         self.driver.home()
         self._server = ActionServer(
             self, FillPacketWithHerb, "fill_packet_with_herb", execute_callback=self._execute,

@@ -392,8 +392,12 @@ class Device:
     def reset(self) -> None:
         self.backend.request("RESET")
 
-    def set_telemetry(self, hz: float) -> None:
-        self.backend.request("TELEM", hz=hz)
+    def set_telemetry(self, hz: float, idle_hz: float | None = None) -> None:
+        """Telemetry at `hz` while the controller works and `idle_hz` (default `hz`) at rest."""
+        if idle_hz is None:
+            self.backend.request("TELEM", hz=hz)
+        else:
+            self.backend.request("TELEM", hz=hz, idle_hz=idle_hz)
 
     def subscribe(self, callback):
         return self.backend.subscribe(callback)

@@ -53,6 +53,10 @@ class DeviceNode(LifecycleNode):
         self._declare("autostart", True, "configure and activate at start-up")
         self._declare("hardware_id", "", "hardware id in diagnostics; empty: the node's name")
         self._declare("diagnostics_period_s", 1.0, "period of /diagnostics, wall seconds")
+        # At rest the telemetry only repeats itself; at 60 x simulated time it was most of an
+        # idle cell's CPU (docs/performance.md).
+        self._declare("idle_telemetry_hz", 1.0, "telemetry while the mechanism rests, Hz of "
+                                                "controller time (at most telemetry_hz)")
 
         self.backend = None
         self.driver = None

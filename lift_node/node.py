@@ -30,7 +30,7 @@ class LiftNode(DeviceNode):
         super().__init__("lift", **kwargs)
         self._declare("shelves", 2, "number of shelves the lift serves")
         self._declare("profile", "scurve", "lift motion profile: scurve or trapezoid")
-        self._declare("telemetry_hz", 5.0, "axis telemetry to the host, Hz")
+        self._declare("telemetry_hz", 5.0, "axis telemetry to the host while it moves, Hz")
         self._declare("hold_timeout_s", 120.0, "longest hold at a shelf without release, wall seconds")
         self.schedule = LiftSchedule(self.param("hold_timeout_s"))
         self._motion = threading.Lock()
@@ -46,7 +46,7 @@ class LiftNode(DeviceNode):
         return LiftDriver(backend)
 
     def activate_device(self):
-        self.driver.set_telemetry(self.param("telemetry_hz"))
+        self.driver.set_telemetry(self.param("telemetry_hz"), self.param("idle_telemetry_hz"))
         self.driver.home()
         # Served only while active (see the shelf weigher).
         self._server = ActionServer(

@@ -109,9 +109,10 @@ class ShelfWeigherDriver(Device):
         """Tag of the gallipot at the current slot."""
         return self.backend.request("TAG")["tag"]
 
-    def set_rates(self, sps: int | None = None, telemetry_hz: float | None = None) -> None:
-        """Load-cell sample rate (HX711 datasheet: 10 or 80 SPS) and telemetry rate."""
+    def set_rates(self, sps: int | None = None, telemetry_hz: float | None = None,
+                  idle_telemetry_hz: float | None = None) -> None:
+        """Load-cell sample rate (HX711 datasheet: 10 or 80 SPS) and telemetry rates."""
         if sps is not None:
             self.backend.request("RATE", sps=sps)
         if telemetry_hz is not None:
-            self.set_telemetry(telemetry_hz)
+            self.set_telemetry(telemetry_hz, idle_telemetry_hz)

@@ -38,7 +38,7 @@ class ShelfWeigherNode(DeviceNode):
         self._declare("controller", "ours", "discharge controller: ours (coarse/fine) or paper (constant speed)")
         self._declare("profile", "scurve", "guide motion profile: scurve or trapezoid")
         self._declare("sample_rate_sps", 80, "HX711 samples per second: 10 or 80")
-        self._declare("telemetry_hz", 10.0, "weight and axis telemetry to the host, Hz")
+        self._declare("telemetry_hz", 10.0, "weight and axis telemetry to the host while it works, Hz")
         self._declare("lift_namespace", "/lift", "namespace of the lift node")
         self._declare("lift_timeout_s", 300.0, "longest wait for the bowl, wall seconds")
         self.open_journal()
@@ -69,7 +69,8 @@ class ShelfWeigherNode(DeviceNode):
                                          log=self.get_logger(), journal=self.journal, spoon=self._spoon)
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
-        self.driver.set_rates(sps=self.param("sample_rate_sps"), telemetry_hz=self.param("telemetry_hz"))
+        self.driver.set_rates(sps=self.param("sample_rate_sps"), telemetry_hz=self.param("telemetry_hz"),
+                              idle_telemetry_hz=self.param("idle_telemetry_hz"))
         # The action exists only while the shelf is active, so a client waiting for the
         # server never sends a goal to a shelf that cannot serve it.
         self._server = ActionServer(

@@ -26,6 +26,7 @@ from dispense_common.protocol import Event
 from sim_hardware.herbs import (CLAW_MAX_W_MM, CLAW_MIN_W_MM, DRAWER_DEPTH_MM, DRAWER_L_MM, DRAWER_W_MM, HERBS,
                                 YI_GUAN_JIAN, Drawer, Portion)
 from sim_hardware.loadcell import TAL220_5KG, LoadCell
+from sim_hardware.telemetry import TelemetryRate
 from vision_node import kinematics as kin
 
 FW_VERSION = "1.0.0"
@@ -148,7 +149,7 @@ class ClawFirmware:
         self._jobs: dict[str, _Job | None] = {"arm": None, "pan": None}
         self._estop = False
         self._homed = False
-        self._telem_period = 0.0
+        self._telem_rate = TelemetryRate(0.0)
         self._telem_next = 0.0
         self._truth: list[dict] = []
         self._events: list[Event] = []
@@ -193,10 +194,12 @@ class ClawFirmware:
             self._advance(group, t_end)
         self._t = t_end
         self._cell_to(t_end)
-        if self._telem_period > 0:
+        if self._telem_rate.hz > 0:
+            busy = any(job is not None for job in self._jobs.values())
             while self._telem_next <= self._t + 1e-9:
-                self._emit_telemetry(self._telem_next)
-                self._telem_next += self._telem_period
+                if self._telem_rate.due(self._telem_next, busy):
+                    self._emit_telemetry(self._telem_next)
+                self._telem_next += 1.0 / self._telem_rate.hz
         out, self._events = self._events, []
         return out
 
@@ -295,9 +298,9 @@ class ClawFirmware:
 
     def _telem(self, args):
         hz = self._float(args, "hz", 0.0, 100.0)
-        self._telem_period = 1.0 / hz if hz > 0 else 0.0
-        self._telem_next = self._t + self._telem_period
-        return {}
+        idle_hz = self._float(args, "idle_hz", 0.0, 100.0, default=hz)
+        self._telem_next = self._t + (1.0 / hz if hz > 0 else 0.0)
+        return self._telem_rate.set(hz, idle_hz)
 
     def _emit_telemetry(self, t: float) -> None:
         counts, grams = self.cell.sample()

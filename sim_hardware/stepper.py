@@ -31,6 +31,7 @@ from dispense_common import errors
 from dispense_common.errors import FirmwareError
 from dispense_common.protocol import Event
 from shelf_weigher_node import motion
+from sim_hardware.telemetry import TelemetryRate
 
 _GRID_S = 5e-4
 
@@ -472,7 +473,7 @@ class FirmwareCore:
         self._estop = False
         self._last_error = 0
         self._n_commands = 0
-        self._telem_hz = telem_hz
+        self._telem_rate = TelemetryRate(telem_hz)
         self._telem_k = 1
         self._queued: list[Event] = []  # reported at the next tick (ESTOP's aborted job, faults)
         self.axes: dict[str, StepperAxis] = {}
@@ -509,13 +510,14 @@ class FirmwareCore:
         end = self._t + dt
         events, self._queued = self._queued, []
         while True:
-            t_telem = self._telem_k / self._telem_hz if self._telem_hz > 0 else math.inf
+            t_telem = self._telem_k / self._telem_rate.hz if self._telem_rate.hz > 0 else math.inf
             t = min(end, t_telem)
             events += self._advance(t)
             events, self._queued = events + self._queued, []
             self._t = t
             if t >= t_telem:
-                events += self.telemetry()
+                if self._telem_rate.due(t, busy=self._job is not None):
+                    events += self.telemetry()
                 self._telem_k += 1
             if t >= end:
                 return events
@@ -570,9 +572,9 @@ class FirmwareCore:
 
     def _cmd_telem(self, req_id, args):
         hz = arg_float(args, "hz", lo=0.0, hi=100.0)
-        self._telem_hz = hz
+        idle_hz = arg_float(args, "idle_hz", default=hz, lo=0.0, hi=100.0)
         self._telem_k = math.floor(self._t * hz) + 1 if hz > 0 else 1
-        return {"hz": f"{hz:g}"}
+        return self._telem_rate.set(hz, idle_hz)
 
 
 FAULT_CODES = (errors.STALL, errors.LIMIT_SWITCH_FAULT, errors.OUT_OF_RANGE, errors.LOADCELL_FAULT,

@@ -4,4 +4,5 @@
     calibration_file: config/claw_calibration.json
     master_namespace: /master
     vision_service: find_grasp_region
-    telemetry_hz: 5.0
+    telemetry_hz: 5.0         # while it works
+    idle_telemetry_hz: 1.0    # at rest

@@ -5,5 +5,6 @@
     controller: ours        # ours (coarse/fine with learned in-flight) | paper (constant speed)
     profile: scurve         # scurve (powder paper eqs. 6-11) | trapezoid
     sample_rate_sps: 80     # HX711: 10 or 80
-    telemetry_hz: 10.0
+    telemetry_hz: 10.0        # while it works
+    idle_telemetry_hz: 1.0    # at rest
     lift_namespace: /lift

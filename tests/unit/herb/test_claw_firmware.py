@@ -210,6 +210,13 @@ def test_telemetry(host):
     assert host.fw.tick(1.0) == []
 
 
+def test_telemetry_at_rest_comes_at_the_idle_rate(host):
+    assert host.fw.handle(1, "TELEM", {"hz": "5", "idle_hz": "0.5"}) == {"hz": "5", "idle_hz": "0.5"}
+    assert len([e for e in host.fw.tick(4.0) if e.name == "W"]) == 2
+    host.fw.handle(2, "WEIGH", {})
+    assert len([e for e in host.fw.tick(0.4) if e.name == "W"]) == 2, "the pan at work is reported at hz"
+
+
 def test_same_commands_same_grams():
     def once():
         h = Host(seed=7)

@@ -185,6 +185,16 @@ def test_telemetry(homed_shelf):
     assert fw.tick(1.0) == []
 
 
+def test_telemetry_at_rest_comes_at_the_idle_rate_and_at_full_rate_while_moving(homed_shelf):
+    fw, s = homed_shelf
+    assert s.request("TELEM", hz=10, idle_hz=1) == {"hz": "10", "idle_hz": "1"}
+    resting = [e for e in fw.tick(3.0) if e.name == "W"]
+    assert len(resting) == 3
+    s.request("MOVE", slot=5)
+    moving = [e for e in fw.tick(1.0) if e.name == "W"]
+    assert len(moving) == 10, "a command at work is reported at hz"
+
+
 def test_axis_telemetry_while_moving(homed_shelf):
     fw, s = homed_shelf
     s.request("TELEM", hz=20)
