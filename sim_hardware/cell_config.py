@@ -3,8 +3,8 @@
 The file points at the same layout files the formulary is seeded from, so the simulated
 gallipots and drawers hold what the master believes they hold. Device names are the ones
 the device nodes and the launcher use: shelf_1 .. shelf_N, lift, claw_cell. A pharmacy's
-further powder cells (`powder_cells`, each with its `namespace`) name theirs under it:
-powder_b/shelf_1, powder_b/lift.
+further powder cells (`powder_cells`) and herb cells (`herb_cells`), each with its `namespace`,
+name theirs under it: powder_b/shelf_1, powder_b/lift, herb_2/claw_cell.
 """
 import dataclasses
 import pathlib
@@ -19,11 +19,18 @@ from sim_hardware.shelf_firmware import SlotConfig
 
 
 @dataclasses.dataclass
+class HerbSim:
+    """A herb cell: its claw controller and the stereo camera on its arm."""
+
+    claw: ClawFirmware
+    camera: StereoCamera
+
+
+@dataclasses.dataclass
 class SimCell:
     firmwares: dict
     powders: dict  # device-name prefix ("" or "powder_b/") -> PowderCell
-    claw: ClawFirmware | None
-    camera: StereoCamera | None
+    herbs: dict  # device-name prefix ("" or "herb_2/") -> HerbSim
 
     @property
     def powder(self) -> PowderCell | None:
@@ -37,19 +44,19 @@ class SimCell:
                 # What left the machine; a spoon's fill is the shelf's own business until poured.
                 if entry.get("destination") in ("bowl", "spill", "by hand"):
                     out.append(dict(entry, device=prefix + (entry.get("device") or "powder_cell")))
-        if self.claw is not None:
-            out += [dict(entry, device="claw_cell") for entry in self.claw.truth()]
+        for prefix, herb in self.herbs.items():
+            out += [dict(entry, device=prefix + "claw_cell") for entry in herb.claw.truth()]
         return out
 
-    def render_stereo(self):
-        """Left/right images of the open drawer from the camera on the arm, or None."""
-        if self.claw is None:
-            return None
-        world = self.claw.world
+    def render_stereo(self, prefix: str = ""):
+        """Left/right images of the open drawer from the camera on the arm of the herb cell
+        with that device-name prefix, or None."""
+        herb = self.herbs[prefix]
+        world = herb.claw.world
         slot, drawer = world.open_scene()
         if slot is None:
             return None
-        frame = self.camera.capture(world.platform, world.joints, slot, drawer)
+        frame = herb.camera.capture(world.platform, world.joints, slot, drawer)
         return {"left": frame.left, "right": frame.right, "intrinsics": frame.intrinsics,
                 "joints_deg": [float(j) for j in world.joints]}
 
@@ -69,14 +76,29 @@ def _read(path: pathlib.Path) -> dict:
     return yaml.safe_load(path.read_text(encoding="utf-8"))
 
 
+def _sections(config: dict, kind: str) -> list[dict]:
+    """The first cell of a kind (`powder_cell`, `herb_cell`), then its further cells (`powder_cells`, ...)."""
+    return ([config[kind]] if kind in config else []) + config.get(kind + "s", [])
+
+
+def _prefix(section: dict) -> str:
+    """Device-name prefix of a cell's namespace: "" or "powder_b/"."""
+    namespace = section.get("namespace", "").strip("/")
+    return namespace + "/" if namespace else ""
+
+
+def herb_seeds(seed: int, k: int) -> tuple[int, list[int]]:
+    """Seeds of herb cell k (0-based) of the simulation: its claw firmware's, its camera's. The
+    first cell keeps the seeds a lone cell has, so adding cells changes none of its results."""
+    return seed * 1000 + 500 + 7919 * k, [seed, 7 + 7919 * k]
+
+
 def load_sim_cell(path, seed: int) -> SimCell:
     path = pathlib.Path(path)
     config = _read(path)
-    firmwares, powders, claw, camera = {}, {}, None, None
-    sections = ([config["powder_cell"]] if "powder_cell" in config else []) + config.get("powder_cells", [])
-    for k, section in enumerate(sections):
-        prefix = section.get("namespace", "").strip("/")
-        prefix = prefix + "/" if prefix else ""
+    firmwares, powders, herbs = {}, {}, {}
+    for k, section in enumerate(_sections(config, "powder_cell")):
+        prefix = _prefix(section)
         layout = _read(path.parent / section["layout"])
         powders_of = section.get("powders", {})
         by_shelf: dict[int, list] = {}
@@ -91,18 +113,19 @@ def load_sim_cell(path, seed: int) -> SimCell:
             firmwares[f"{prefix}shelf_{number}"] = shelf
         firmwares[f"{prefix}lift"] = powder.lift
         powders[prefix] = powder
-    if "herb_cell" in config:
-        section = config["herb_cell"]
+    for k, section in enumerate(_sections(config, "herb_cell")):
+        prefix = _prefix(section)
         layout = _read(path.parent / section["layout"])
         drawers = []
         for slot, d in enumerate(layout["drawers"]):
             stock = float(d["stock_g"])
             drawers.append({"id": d["id"], "herb": section["herbs"][d["medicine"]], "tag": d["tag"],
                             "stock": stock, "slot": slot})
-        claw = ClawFirmware(drawers, seed=seed * 1000 + 500)
-        camera = StereoCamera(np.random.default_rng([seed, 7]))
-        firmwares["claw_cell"] = claw
-    cell = SimCell(firmwares, powders, claw, camera)
+        claw_seed, camera_seed = herb_seeds(seed, k)
+        herbs[prefix] = HerbSim(ClawFirmware(drawers, seed=claw_seed),
+                                StereoCamera(np.random.default_rng(camera_seed)))
+        firmwares[f"{prefix}claw_cell"] = herbs[prefix].claw
+    cell = SimCell(firmwares, powders, herbs)
     for fault in config.get("faults") or []:
         firmwares[fault["device"]].inject(fault["kind"], **fault.get("params", {}))
     return cell

@@ -6,9 +6,10 @@ what only a simulation can offer, on ROS topics.
 - /clock carries simulated time (nodes run with use_sim_time);
 - /sim/ground_truth (dispense_msgs/SimTruth) says how many grams really landed in the bowl or a
   packet, so accuracy is measured against truth, never only against our own load cells;
-- the stereo camera on the claw arm renders the open drawer: service
+- the stereo camera on each herb cell's claw arm renders its open drawer: service
   /claw_cell/stereo/capture (std_srvs/Trigger) publishes one left/right pair of
-  sensor_msgs/Image with their CameraInfo under /claw_cell/stereo/{left,right}/...;
+  sensor_msgs/Image with their CameraInfo under /claw_cell/stereo/{left,right}/...; a
+  further herb cell's under its namespace, /herb_2/claw_cell/stereo/...;
 - /sim/inject_fault (dispense_msgs/InjectFault) injects device and link faults for tests.
 
     python -m sim_hardware.host_node --config config/sim_cell.yaml --ports-file run/ports.json --rate 30
@@ -60,12 +61,15 @@ class SimHostNode(Node):
         self._clock_pub = self.create_publisher(Clock, "/clock", 10)
         self._truth_pub = self.create_publisher(
             SimTruth, "/sim/ground_truth", QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
-        ns = "/claw_cell/stereo"
-        self._image_pubs = {side: self.create_publisher(Image, f"{ns}/{side}/image_raw", 2)
-                            for side in ("left", "right")}
-        self._info_pubs = {side: self.create_publisher(CameraInfo, f"{ns}/{side}/camera_info", 2)
-                           for side in ("left", "right")}
-        self.create_service(Trigger, f"{ns}/capture", self._capture)
+        self._image_pubs, self._info_pubs = {}, {}  # herb cell's device-name prefix -> side -> publisher
+        for prefix in cell.herbs:
+            ns = f"/{prefix}claw_cell/stereo"
+            self._image_pubs[prefix] = {side: self.create_publisher(Image, f"{ns}/{side}/image_raw", 2)
+                                        for side in ("left", "right")}
+            self._info_pubs[prefix] = {side: self.create_publisher(CameraInfo, f"{ns}/{side}/camera_info", 2)
+                                       for side in ("left", "right")}
+            self.create_service(Trigger, f"{ns}/capture",
+                                lambda request, response, prefix=prefix: self._capture(prefix, response))
         self.create_service(InjectFault, "/sim/inject_fault", self._inject)
         self._next_clock = 0.0
         host.on_tick = self._on_tick
@@ -84,8 +88,8 @@ class SimHostNode(Node):
                 device=str(delivery.get("device", "")), destination=str(delivery.get("destination", "")),
                 true_g=float(delivery["true_g"])))
 
-    def _capture(self, request, response):
-        rendered = self.host.call(self.cell.render_stereo)
+    def _capture(self, prefix: str, response):
+        rendered = self.host.call(self.cell.render_stereo, prefix)
         if rendered is None:
             response.success, response.message = False, "no drawer is open"
             return response
@@ -96,8 +100,8 @@ class SimHostNode(Node):
                         is_bigendian=0, step=image.shape[1] * 3, data=np.ascontiguousarray(image).tobytes())
             msg.header.stamp = now
             msg.header.frame_id = f"stereo_{side}"
-            self._image_pubs[side].publish(msg)
-            self._info_pubs[side].publish(camera_info(rendered["intrinsics"], side, now))
+            self._image_pubs[prefix][side].publish(msg)
+            self._info_pubs[prefix][side].publish(camera_info(rendered["intrinsics"], side, now))
         response.success = True
         response.message = json.dumps({"joints_deg": rendered.get("joints_deg", [])})
         return response
