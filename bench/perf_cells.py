@@ -2,7 +2,10 @@
 
 A pharmacy is C such cells under one master: cell 1 as the example cell names it (devices
 /shelf_N, /lift), cell k >= 2 under the namespace /powder_k (/powder_k/shelf_N,
-/powder_k/lift), each with every medicine in its own gallipots (powder_cell_k.yaml).
+/powder_k/lift), each with every medicine in its own gallipots (powder_cell_k.yaml). Beside
+them H herb cells, each with the example herb cell's six drawers: herb cell 1 is the example's
+(/claw_cell, herb_cell.yaml), herb cell k >= 2 runs under /herb_k (/herb_k/claw_cell,
+herb_cell_k.yaml), each its own claw cell and vision node.
 
 A scale cell is built like config/sim_cell.yaml and master_node/data/powder_cell.yaml, with N
 shelves of up to five gallipots: the formulary's data directory (the shipped medicines, rules,
@@ -31,6 +34,7 @@ FIRST_SHELF_MM, SHELF_PITCH_MM = 100.0, 400.0
 STOCK_G = 500.0  # as master_node/data/powder_cell.yaml: a 500 g granule bottle per gallipot
 LOW_G = 50.0  # as master_node/data/powder_cell.yaml
 COPIED = ("medicines.yaml", "incompatibilities.yaml", "policy.yaml", "herb_cell.yaml")
+CONFIG = pathlib.Path(__file__).resolve().parents[1] / "config"
 
 
 def granule_medicines(data_dir: pathlib.Path = DATA_DIR) -> list[str]:
@@ -53,15 +57,26 @@ def slots_per_shelf(gallipots: list[dict], shelves: int) -> dict[int, int]:
     return {n: sum(1 for g in gallipots if g["shelf"] == n) for n in range(1, shelves + 1)}
 
 
-def prefix(cell: int) -> str:
-    """Device-name prefix of pharmacy cell `cell` (1-based): "" for the first."""
-    return "" if cell == 1 else f"powder_{cell}/"
+def prefix(cell: int, kind: str = "powder") -> str:
+    """Device-name prefix of pharmacy cell `cell` (1-based) of a kind (powder, herb): "" for the first."""
+    return "" if cell == 1 else f"{kind}_{cell}/"
 
 
-def write_scale_cell(run_dir: pathlib.Path, shelves: int, cells: int = 1) -> dict:
-    """Write the data dir, simulation file and lift parameters of `cells` N-shelf powder cells.
-    Returns paths and the layout: {"data_dir", "sim_config", "lift_params", "gallipots", "slots",
-    "prefixes"} (gallipots and slots per cell, alike in every cell)."""
+def herb_cell_doc(cell: int) -> dict:
+    """Herb cell `cell`'s layout: the example herb cell's drawers, under its own name,
+    namespace and tags from cell 2 on."""
+    doc = yaml.safe_load((DATA_DIR / "herb_cell.yaml").read_text(encoding="utf-8"))
+    if cell == 1:
+        return doc
+    return dict(doc, cell=f"herb_{cell}", namespace=f"/herb_{cell}",
+                drawers=[dict(d, tag=f"H{cell}-{d['tag']}") for d in doc["drawers"]])
+
+
+def write_scale_cell(run_dir: pathlib.Path, shelves: int, cells: int = 1, herb_cells: int = 0) -> dict:
+    """Write the data dir, simulation file and lift parameters of `cells` N-shelf powder cells
+    and `herb_cells` herb cells. Returns paths and the layout: {"data_dir", "sim_config",
+    "lift_params", "gallipots", "slots", "prefixes", "herb_prefixes", "herb_files"} (gallipots
+    and slots per cell, alike in every cell; herb_files the layout of each herb cell)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     data_dir = run_dir / "data"
     data_dir.mkdir(exist_ok=True)
@@ -82,26 +97,46 @@ def write_scale_cell(run_dir: pathlib.Path, shelves: int, cells: int = 1) -> dic
                          "powders": {"default": "reference"}, **({"namespace": f"/{ns}"} if ns else {})})
         lift[f"/{prefix(cell)}lift/lift"] = {"ros__parameters": {
             "shelves": shelves, "profile": "scurve", "telemetry_hz": 5.0, "hold_timeout_s": 120.0}}
+    # Every herb cell holds the example cell's herbs, so each takes the example simulation's herb models.
+    herbs_of = yaml.safe_load((CONFIG / "sim_cell.yaml").read_text())["herb_cell"]["herbs"]
+    herb_sections, herb_files = [], []
+    for cell in range(1, herb_cells + 1):
+        name = "herb_cell.yaml" if cell == 1 else f"herb_cell_{cell}.yaml"
+        doc = herb_cell_doc(cell)
+        (data_dir / name).write_text(yaml.safe_dump(doc, sort_keys=False, allow_unicode=True), encoding="utf-8")
+        herb_sections.append({"layout": f"data/{name}", "herbs": herbs_of,
+                              **({"namespace": doc["namespace"]} if cell > 1 else {})})
+        herb_files.append(data_dir / name)
     sim_config = run_dir / "sim_cell.yaml"
-    sim_config.write_text(yaml.safe_dump({"powder_cell": sections[0], "powder_cells": sections[1:],
+    sim_config.write_text(yaml.safe_dump({"powder_cells": sections, "herb_cells": herb_sections,
                                           "faults": []}, sort_keys=False))
     lift_params = run_dir / "lift.yaml"
     lift_params.write_text(yaml.safe_dump(lift))
     return {"data_dir": data_dir, "sim_config": sim_config, "lift_params": lift_params,
             "gallipots": gallipots, "slots": slots_per_shelf(gallipots, shelves),
-            "prefixes": [prefix(c) for c in range(1, cells + 1)]}
+            "prefixes": [prefix(c) for c in range(1, cells + 1)],
+            "herb_prefixes": [prefix(c, "herb") for c in range(1, herb_cells + 1)], "herb_files": herb_files}
 
 
 def cell_file(run_dir: pathlib.Path, scale: dict, shelves: int) -> dict:
-    """The launcher's cell dict for the scale cells: the simulated hardware, a lift per cell and
-    the master. The shelves run composed in one process (bench.perf_shelves), started apart."""
+    """The launcher's cell dict for the scale cells: the simulated hardware, a lift per powder
+    cell, a claw cell and a vision node per herb cell, and the master. The shelves run composed
+    in one process (bench.perf_shelves), started apart."""
     lifts = [{"name": "lift", "namespace": f"/{p}lift", "module": "lift_node.node", "device": f"{p}lift",
               "param_files": [str(scale["lift_params"])]} for p in scale["prefixes"]]
+    herbs = []
+    for p, layout in zip(scale["herb_prefixes"], scale["herb_files"]):
+        params = {"drawers_file": str(layout)}
+        herbs += [{"name": "claw_cell", "namespace": f"/{p}claw_cell", "module": "claw_cell_node.node",
+                   "device": f"{p}claw_cell", "param_files": [str(CONFIG / "params" / "claw_cell.yaml")],
+                   "params": params},
+                  {"name": "vision", "namespace": f"/{p}claw_cell", "module": "vision_node.node",
+                   "param_files": [str(CONFIG / "params" / "vision.yaml")], "params": params}]
     return {"name": f"scale_{shelves}", "_dir": run_dir,
             "sim": {"config": str(scale["sim_config"])},
-            "nodes": lifts + [
+            "nodes": lifts + herbs + [
                 {"name": "master", "module": "master_node.node",
-                 "param_files": [str(pathlib.Path(__file__).resolve().parents[1] / "config/params/master.yaml")],
+                 "param_files": [str(CONFIG / "params" / "master.yaml")],
                  "params": {"data_dir": str(scale["data_dir"])}},
             ]}
 
@@ -111,9 +146,23 @@ def shelf_specs(scale: dict) -> list[list]:
     return [[p, n, k] for p in scale["prefixes"] for n, k in sorted(scale["slots"].items())]
 
 
-def order(pid: str, medicines: list[str], grams: float) -> dict:
-    return {"id": pid, "prescriber": "Dr Lin", "source": "bench", "formula": "scale", "kind": "granules",
+def order(pid: str, medicines: list[str], grams: float, kind: str = "granules") -> dict:
+    return {"id": pid, "prescriber": "Dr Lin", "source": "bench", "formula": "scale", "kind": kind,
             "doses": 1, "notes": "", "items": [{"medicine": m, "amount": grams, "unit": "g"} for m in medicines]}
+
+
+def herb_orders(count: int, prefix: str) -> list[dict]:
+    """`count` one-packet raw-herb prescriptions of one herb each, the example herb cell's
+    drawers in turn, each at the least its herb's dose range allows (the smallest a claw weighs)."""
+    drawers = yaml.safe_load((DATA_DIR / "herb_cell.yaml").read_text(encoding="utf-8"))["drawers"]
+    formulary = Formulary(":memory:")
+    try:
+        grams = {d["medicine"]: formulary.medicine(d["medicine"]).dose_min_g for d in drawers}
+    finally:
+        formulary.close()
+    codes = list(grams)
+    return [order(f"{prefix}-{k:03d}", [codes[k % len(codes)]], grams[codes[k % len(codes)]], "raw_herbs")
+            for k in range(count)]
 
 
 def scale_orders(data_dir: pathlib.Path, gallipots: list[dict], count: int, items: int, grams: float,

@@ -1,4 +1,5 @@
-/claw_cell/claw_cell:
+# Every herb cell's claw_cell node (/claw_cell/claw_cell, /herb_2/claw_cell/claw_cell, ...).
+/**/claw_cell:
   ros__parameters:
     method: ours              # interpolation | least_squares | refinement (the paper's) | ours
     calibration_file: config/claw_calibration.json

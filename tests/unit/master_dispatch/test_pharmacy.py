@@ -195,3 +195,17 @@ def test_a_moved_prescription_queues_behind_what_its_new_cell_already_has(pharma
     for r in pharmacy.records:
         starts.setdefault(r.prescription_id, len(starts))
     assert starts["RX-5"] < starts["RX-4"]
+
+
+def test_a_herb_cell_taken_offline_hands_its_waiting_herb_work_to_the_other(pharmacy):
+    for pid in ("RX-H1", "RX-H2", "RX-H3", "RX-H4"):  # herb: 1, 3; herb_b: 2, 4
+        pharmacy.d.submit(herbs(pid))
+    assert pharmacy.final("RX-H4").cell == "herb_b"
+    pharmacy.d.set_cell_online("herb_b", False)
+    moved = pharmacy.final("RX-H4")
+    assert moved.code == "MOVED" and moved.cell == "herb" and "offline" in moved.reason
+    for _ in range(6):
+        pharmacy.answer()
+    assert all(pharmacy.final(pid).state == DONE for pid in ("RX-H1", "RX-H2", "RX-H3", "RX-H4"))
+    assert {r.device for r in pharmacy.records if r.prescription_id == "RX-H2"} == {"/herb_b/claw_cell"}
+    assert {r.device for r in pharmacy.records if r.prescription_id == "RX-H4"} == {"/claw_cell"}

@@ -114,3 +114,24 @@ def test_scale_cell_loads_in_the_simulation_and_the_formulary_and_its_orders_val
     cell = perf_cells.cell_file(tmp_path, made, shelves)
     master = next(n for n in cell["nodes"] if n["name"] == "master")
     assert master["params"]["data_dir"] == str(made["data_dir"])
+
+
+def test_herb_cells_load_in_the_formulary_with_their_own_queues_and_nodes_and_their_orders_validate(tmp_path):
+    made = perf_cells.write_scale_cell(tmp_path, 1, cells=1, herb_cells=2)
+    formulary = Formulary(":memory:", data_dir=made["data_dir"])
+    try:
+        drawers = formulary.containers(form="raw_herbs")
+        assert {b.queue for b in drawers} == {"claw_cell", "herb_2/claw_cell"}
+        assert {b.cell for b in drawers} == {"herb", "herb_2"}
+        assert len({b.tag for b in drawers}) == len(drawers) == 12
+        orders = perf_cells.herb_orders(7, "H")
+        assert all(isinstance(validate(o, formulary), Accepted) for o in orders)
+        assert [o["items"][0]["medicine"] for o in orders][::6] == ["MAIDONG", "MAIDONG"]
+    finally:
+        formulary.close()
+    cell = perf_cells.cell_file(tmp_path, made, 1)
+    herb_nodes = {(n["namespace"], n["name"]): n for n in cell["nodes"] if n["name"] in ("claw_cell", "vision")}
+    assert sorted(herb_nodes) == [("/claw_cell", "claw_cell"), ("/claw_cell", "vision"),
+                                  ("/herb_2/claw_cell", "claw_cell"), ("/herb_2/claw_cell", "vision")]
+    assert herb_nodes[("/herb_2/claw_cell", "claw_cell")]["device"] == "herb_2/claw_cell"
+    assert herb_nodes[("/herb_2/claw_cell", "vision")]["params"]["drawers_file"] == str(made["data_dir"] / "herb_cell_2.yaml")
