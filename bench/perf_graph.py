@@ -87,19 +87,20 @@ class TimedClient(CellClient):
         self.pub.publish(msg)
         return sent
 
-    def wait_ready(self, shelves: list[int], claw_cell: bool = False, timeout_s: float = 60.0,
-                   prefixes: list[str] = ("",)) -> bool:
-        """Until every shelf, the lift (and the claw cell) serve their actions, which they do
-        only once active, in every cell (device-name prefixes, bench.perf_cells). Read from the
-        graph (an action server's send_goal service), since creating and destroying action
-        clients while the executor spins is not safe in rclpy."""
+    def wait_ready(self, shelves: list[int], timeout_s: float = 60.0, prefixes: list[str] = ("",),
+                   herb_prefixes: list[str] = ()) -> bool:
+        """Until every shelf and the lift of every powder cell, and the claw cell and vision of
+        every herb cell (device-name prefixes, bench.perf_cells) serve, which a device node does
+        only once active. Read from the graph (an action server's send_goal service), since
+        creating and destroying action clients while the executor spins is not safe in rclpy."""
         actions = [a for p in prefixes for a in
                    [f"/{p}shelf_{n}/dispense_from_gallipot" for n in shelves] + [f"/{p}lift/bring_bowl_to_shelf"]]
-        if claw_cell:
-            actions.append("/claw_cell/fill_packet_with_herb")
+        services = [f"{a}/_action/send_goal" for a in actions + [f"/{p}claw_cell/fill_packet_with_herb"
+                                                                 for p in herb_prefixes]]
+        services += [f"/{p}claw_cell/find_grasp_region" for p in herb_prefixes]
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if all(self.count_services(f"{a}/_action/send_goal") > 0 for a in actions):
+            if all(self.count_services(s) > 0 for s in services):
                 time.sleep(DISCOVERY_SETTLE_S)
                 return True
             time.sleep(0.1)

@@ -30,11 +30,13 @@ the master and shelves also log when their callbacks run, to split the latency i
    SCALE_ITEMS one-dose items at a time (one bowl holds one prescription): prescriptions per
    simulated hour, the master's CPU time per prescription, idle CPU per simulated second and
    memory per process.
-   Then a pharmacy: PHARMACY_CELLS powder cells of PHARMACY_SHELVES shelves on one domain
-   under one master (each cell's lift its own process, every shelf composed in one process),
-   PHARMACY_ORDERS one-item prescriptions sent at once; once a third are done the last cell is
-   taken offline (the master's offline_cells parameter). Prescriptions per simulated hour, the
-   master's CPU time per prescription, memory per process, how many moved, all finished.
+   Then a pharmacy: PHARMACY_CELLS powder cells of PHARMACY_SHELVES shelves and
+   PHARMACY_HERB_CELLS herb cells on one domain under one master (each cell's lift, claw cell
+   and vision its own process, every shelf composed in one process), PHARMACY_ORDERS
+   prescriptions sent at once, a share PHARMACY_HERB_SHARE of them one-packet raw-herb orders;
+   once a third of a kind are done the last cell of that kind is taken offline (the master's
+   offline_cells parameter). Prescriptions per simulated hour, the master's CPU time per
+   prescription, memory per process, how many moved, all finished, per cell.
 4. Resource use: CPU and resident memory of every process of the demo's cell, idle and under
    the demo's load (/proc/<pid>/stat and status).
 
@@ -59,7 +61,7 @@ from bench.perf_graph import python_module, running
 from bench.perf_stats import FrameIndex, cpu_percent, read_disk_log, read_frame_log, sample_process, summary_ms
 from bench.perf_trace import read_trace
 from dispense_tools.launcher import ROOT, load_cell
-from tests.ros_graph import graph_env, running as running_process, set_string_parameter, wait_until
+from tests.ros_graph import graph_env, running as running_process, set_string_parameter
 
 # assumption: the demo's default rate (dispense_tools/demo.py); higher rates mostly starve the
 # two cores with /clock traffic (see docs/performance.md) rather than finishing sooner.
@@ -82,8 +84,12 @@ SCALE_RATE = 30.0  # assumption: 21 firmware models tick at 80 Hz each; higher r
 # The brief's example pharmacy has 4 powder cells of 5 shelves and 500 prescriptions. At the
 # ~130 sim s a one-dose prescription takes and the ~13x that 20 composed shelves reach on these
 # two cores (scale.n20.sim_per_wall), that is some 20 wall minutes: so 4 cells of 2 shelves
-# and 60 prescriptions, which keep the benchmark inside its 15 minutes.
+# and 60 prescriptions, which keep the benchmark inside its 15 minutes. Beside them the brief's 2
+# herb cells; one prescription in five is raw herbs (one herb, one packet: about as long on a claw
+# as a one-dose granule order on a shelf), taken from the powder ones so that the run's
+# simulated and wall time stay about what 60 powder prescriptions took.
 PHARMACY_CELLS, PHARMACY_SHELVES, PHARMACY_ORDERS = 4, 2, 60
+PHARMACY_HERB_CELLS, PHARMACY_HERB_SHARE = 2, 0.2
 IDLE_S = 3.0  # wall seconds an idle cell is sampled
 DEMO_TIMEOUT_S = 300.0  # wall s; the demo is ~1600 sim s with the raw herbs, at 5-30 sim s per wall s
 STALL_TIMEOUT_S = 60.0  # wall s; a whole dose takes ~130 sim s, 5-25 wall s on a loaded machine
@@ -272,7 +278,7 @@ def demo(run_dir: pathlib.Path, rate: float, herb: bool, timeout_s: float) -> di
     cell = load_cell(ROOT / "config" / ("example_cell.yaml" if herb else "powder_only_cell.yaml"))
     master = {"require_signatures": True, "trusted_keys": str(keys.trusted)}
     with running(cell, run_dir, rate, SEED, master=master, bag=True) as (launcher, client):
-        if not client.wait_ready([1, 2], claw_cell=herb):
+        if not client.wait_ready([1, 2], herb_prefixes=[""] if herb else []):
             raise RuntimeError(f"the demo's cell did not come up; see {run_dir / 'logs'}")
         load_idle = load_avg()
         idle0, idle1, t0, t1, ids, finished, exited = idle_then_orders(launcher, client, orders, timeout_s)
@@ -350,27 +356,37 @@ def scale(run_dir: pathlib.Path, shelves: int, count: int, items: int, rate: flo
             "dropped_goal_responses": dropped_goal_responses(cell_dir / "logs"), "exited": exited}
 
 
-def pharmacy(run_dir: pathlib.Path, cells: int, shelves: int, count: int, rate: float, timeout_s: float) -> dict:
+def pharmacy(run_dir: pathlib.Path, cells: int, shelves: int, count: int, herb_cells: int, herb_count: int,
+             rate: float, timeout_s: float) -> dict:
+    """`count` one-item granule and `herb_count` raw-herb prescriptions sent at once to `cells`
+    powder and `herb_cells` herb cells; the last cell of each kind is taken offline once a third
+    of its kind's prescriptions are done."""
     cell_dir = run_dir / "pharmacy"
-    made = perf_cells.write_scale_cell(cell_dir, shelves, cells)
+    made = perf_cells.write_scale_cell(cell_dir, shelves, cells, herb_cells)
     cell = perf_cells.cell_file(cell_dir, made, shelves)
-    orders = perf_cells.scale_orders(made["data_dir"], made["gallipots"], count, 1, SMALL_DOSE_G, "PHARMACY")
-    ids = [o["id"] for o in orders]
-    offline = f"powder_{cells}"
+    powder = perf_cells.scale_orders(made["data_dir"], made["gallipots"], count, 1, SMALL_DOSE_G, "PHARMACY")
+    herbs = perf_cells.herb_orders(herb_count, "PHARMACY-HERB")
+    orders = powder + herbs
+    ids, herb_ids = [o["id"] for o in orders], [o["id"] for o in herbs]
+    # The last cell of each kind, with the prescriptions whose progress decides when it goes offline.
+    last_cells = {f"powder_{cells}": [o["id"] for o in powder]}
+    if herb_cells > 1:
+        last_cells[f"herb_{herb_cells}"] = herb_ids
     with running(cell, cell_dir, rate, SEED) as (launcher, client):
         launcher.spawn("shelves", python_module(
             "bench.perf_shelves", "--ports-file", str(cell_dir / "logs" / "ports.json"),
             "--shelves", json.dumps(perf_cells.shelf_specs(made)), "--state-dir", str(cell_dir / "state")))
-        if not client.wait_ready(list(range(1, shelves + 1)), timeout_s=120, prefixes=made["prefixes"]):
+        if not client.wait_ready(list(range(1, shelves + 1)), timeout_s=120, prefixes=made["prefixes"],
+                                 herb_prefixes=made["herb_prefixes"]):
             raise RuntimeError(f"the pharmacy did not come up; see {cell_dir / 'logs'}")
         before = sample_all(launcher.procs)
         t0 = time.monotonic_ns()
         for order in orders:
             client.publish(order)
-        wait_until(lambda: len(client.final_ns) >= count // 3, timeout_s)
-        took_offline = set_string_parameter(client, "/master", "offline_cells", offline)
+        offline = take_offline_in_turn(client, last_cells, timeout_s)
         finished = client.wait_final(ids, timeout_s, launcher)
         t1 = max(client.final_ns.values()) if client.final_ns else time.monotonic_ns()
+        herb_t1 = max((client.final_ns[p] for p in herb_ids if p in client.final_ns), default=t0)
         after = sample_all(launcher.procs)
         with client.lock:
             statuses = {p: list(client.statuses.get(p, [])) for p in ids}
@@ -381,15 +397,33 @@ def pharmacy(run_dir: pathlib.Path, cells: int, shelves: int, count: int, rate: 
     per_cell: dict[str, int] = {}
     for status in finals.values():
         per_cell[status.cell] = per_cell.get(status.cell, 0) + 1
-    return {"cells": cells, "shelves": shelves, "prescriptions": count, "finished": finished,
-            "done": sum(1 for s in finals.values() if s.state == 4),
-            "moved": sum(1 for s in statuses.values() if any(x.code == "MOVED" for x in s)),
-            "offline": offline if took_offline else "", "per_cell": per_cell,
+    moved = {p for p, s in statuses.items() if any(x.code == "MOVED" for x in s)}
+    return {"cells": cells, "shelves": shelves, "prescriptions": len(ids), "finished": finished,
+            "done": sum(1 for s in finals.values() if s.state == 4), "moved": len(moved),
+            "offline": ",".join(offline), "per_cell": per_cell,
+            "herb_cells": herb_cells, "herb_prescriptions": len(herb_ids),
+            "herb_done": sum(1 for p in herb_ids if p in finals and finals[p].state == 4),
+            "herb_moved": len(moved & set(herb_ids)), "herb_sim_s": frames.sim_at(herb_t1) - frames.sim_at(t0),
             "sim_s": sim_s, "wall_s": wall_s, "speed": sim_s / wall_s,
-            "per_sim_hour": 3600.0 * count / sim_s if sim_s > 0 else float("nan"),
-            "master_cpu_ms": 1000.0 * (after["master"].cpu_s - before["master"].cpu_s) / count,
+            "per_sim_hour": 3600.0 * len(ids) / sim_s if sim_s > 0 else float("nan"),
+            "master_cpu_ms": 1000.0 * (after["master"].cpu_s - before["master"].cpu_s) / len(ids),
             "rss": {label: s.rss_mb for label, s in after.items() if s}, "load": load_avg(),
             "exited": exited}
+
+
+def take_offline_in_turn(client, last_cells: dict[str, list[str]], timeout_s: float) -> list[str]:
+    """Take each cell offline (the master's offline_cells, which names them all) once a third of
+    its prescriptions have their final status; the cells taken offline."""
+    waiting, taken = dict(last_cells), []
+    deadline = time.monotonic() + timeout_s
+    while waiting and time.monotonic() < deadline:
+        for cell, ids in list(waiting.items()):
+            if sum(p in client.final_ns for p in ids) >= len(ids) // 3:
+                del waiting[cell]
+                if set_string_parameter(client, "/master", "offline_cells", ",".join(taken + [cell])):
+                    taken.append(cell)
+        time.sleep(0.1)
+    return taken
 
 
 # -- output -------------------------------------------------------------------------------------
@@ -418,26 +452,34 @@ def print_latency(lat: dict, floor0: dict, floor_multi: dict) -> None:
 
 
 def report_pharmacy(ph: dict) -> dict:
-    """Print the pharmacy run's table; its figures (flat keys)."""
-    rows = [[f"{ph['cells']} x {ph['shelves']}", f"{ph['done']}/{ph['prescriptions']}", ph["offline"] or "NOT TAKEN OFFLINE",
-             ph["moved"], ", ".join(f"{c}: {n}" for c, n in sorted(ph["per_cell"].items())), f"{ph['sim_s']:.0f}",
+    """Print the pharmacy run's tables; its figures (flat keys)."""
+    rows = [[f"{ph['cells']} x {ph['shelves']} + {ph['herb_cells']} herb", f"{ph['done']}/{ph['prescriptions']}",
+             ph["offline"] or "NOT TAKEN OFFLINE", ph["moved"],
+             ", ".join(f"{c}: {n}" for c, n in sorted(ph["per_cell"].items())), f"{ph['sim_s']:.0f}",
              f"{ph['per_sim_hour']:.1f}", f"{ph['master_cpu_ms']:.1f}", f"{ph['rss'].get('master', float('nan')):.0f}",
              f"{ph['rss'].get('shelves', float('nan')):.0f}", f"{ph['wall_s']:.0f}", f"{ph['speed']:.1f}", ph["load"]]]
-    print_table(f"3b. A pharmacy on one domain, one master (rate {SCALE_RATE:g}): one-item prescriptions sent at "
-                "once; the last cell taken offline once a third are done",
-                ["cells x shelves", "done", "offline", "moved", "finished on", "sim s", "rx/sim h",
+    print_table(f"3b. A pharmacy on one domain, one master (rate {SCALE_RATE:g}): one-item granule and one-herb "
+                "raw-herb prescriptions sent at once; the last cell of each kind taken offline once a third of "
+                "its kind are done",
+                ["powder cells x shelves + herb cells", "done", "offline", "moved", "finished on", "sim s", "rx/sim h",
                  "master CPU ms/rx", "master MiB", "shelves MiB", "wall s", "sim/wall", "load"], rows)
+    herb_cells = sorted(c for c in ph["per_cell"] if c.startswith("herb"))
+    print_table("   its herb cells (one packet of one herb each)",
+                ["herb cells", "done", "moved", "finished on", "sim s to the last herb prescription"],
+                [[ph["herb_cells"], f"{ph['herb_done']}/{ph['herb_prescriptions']}", ph["herb_moved"],
+                  ", ".join(f"{c}: {ph['per_cell'][c]}" for c in herb_cells), f"{ph['herb_sim_s']:.0f}"]])
     if not ph["finished"]:
         print(f"   pharmacy NOT FINISHED{'; exited: ' + ', '.join(ph['exited']) if ph['exited'] else ' within the timeout'}")
-    print("   herb cells: the master schedules several alike (tests/unit/master_dispatch/test_pharmacy.py), but the "
-          "simulated hardware renders one stereo camera, so this run has powder cells only")
     figures = {"pharmacy.cells": ph["cells"], "pharmacy.shelves_per_cell": ph["shelves"],
                "pharmacy.prescriptions": ph["prescriptions"], "pharmacy.done": ph["done"],
                "pharmacy.finished": ph["finished"], "pharmacy.moved": ph["moved"],
-               "pharmacy.offline_cell": ph["offline"], "pharmacy.sim_s": ph["sim_s"],
+               "pharmacy.offline_cells": ph["offline"], "pharmacy.sim_s": ph["sim_s"],
                "pharmacy.wall_s": ph["wall_s"], "pharmacy.sim_per_wall": ph["speed"],
                "pharmacy.prescriptions_per_sim_hour": ph["per_sim_hour"],
-               "pharmacy.master_cpu_ms_per_prescription": ph["master_cpu_ms"], "pharmacy.load_avg": ph["load"]}
+               "pharmacy.master_cpu_ms_per_prescription": ph["master_cpu_ms"], "pharmacy.load_avg": ph["load"],
+               "pharmacy.herb_cells": ph["herb_cells"], "pharmacy.herb_prescriptions": ph["herb_prescriptions"],
+               "pharmacy.herb_done": ph["herb_done"], "pharmacy.herb_moved": ph["herb_moved"],
+               "pharmacy.herb_sim_s": ph["herb_sim_s"]}
     for c, n in ph["per_cell"].items():
         figures[f"pharmacy.finished_on.{c}"] = n
     for label, rss in ph["rss"].items():
@@ -457,8 +499,9 @@ def main(argv=None) -> int:
     if args.pharmacy_only:
         run_dir = pathlib.Path(tempfile.mkdtemp(prefix="bench-pharmacy-"))
         started = time.monotonic()
-        ph = pharmacy(run_dir, PHARMACY_CELLS, PHARMACY_SHELVES, args.pharmacy_only, SCALE_RATE,
-                      timeout_s=10.0 * args.pharmacy_only + 300)
+        herbs = round(args.pharmacy_only * PHARMACY_HERB_SHARE)
+        ph = pharmacy(run_dir, PHARMACY_CELLS, PHARMACY_SHELVES, args.pharmacy_only - herbs, PHARMACY_HERB_CELLS,
+                      herbs, SCALE_RATE, timeout_s=10.0 * args.pharmacy_only + 300)
         figures = {"bench_wall_s": time.monotonic() - started, **report_pharmacy(ph)}
         print(f"\nresults in {write_results('pharmacy', figures)}; logs in {run_dir}")
         return 0 if ph["finished"] else 1
@@ -494,8 +537,10 @@ def main(argv=None) -> int:
         # 3. scale.
         shelves = (1, 2) if smoke else SCALE_SHELVES
         scales = [scale(run_dir, n, 1, 1 if smoke else SCALE_ITEMS, SCALE_RATE, timeout_s=300) for n in shelves]
+        herbs = 4 if smoke else round(PHARMACY_ORDERS * PHARMACY_HERB_SHARE)
         pharm = pharmacy(run_dir, 2 if smoke else PHARMACY_CELLS, 1 if smoke else PHARMACY_SHELVES,
-                         6 if smoke else PHARMACY_ORDERS, SCALE_RATE, timeout_s=600)
+                         6 if smoke else PHARMACY_ORDERS - herbs, PHARMACY_HERB_CELLS, herbs, SCALE_RATE,
+                         timeout_s=600)
         cmp = None
         if compare_ref is not None:
             compare_ref.wait(timeout=600)
@@ -648,8 +693,9 @@ def main(argv=None) -> int:
     figures.update({"scale.prescriptions_per_sim_hour": pharm["per_sim_hour"],
                     "scale.master_cpu_ms_per_prescription": pharm["master_cpu_ms"],
                     "scale.prescriptions_per_sim_hour.measured":
-                        f"the pharmacy run ({pharm['cells']} cells x {pharm['shelves']} shelves, {pharm['prescriptions']} "
-                        f"one-item prescriptions); scale.n<N>.* for one cell of N shelves",
+                        f"the pharmacy run ({pharm['cells']} powder cells x {pharm['shelves']} shelves and "
+                        f"{pharm['herb_cells']} herb cells, {pharm['prescriptions']} one-item prescriptions of which "
+                        f"{pharm['herb_prescriptions']} raw herbs); scale.n<N>.* for one cell of N shelves",
                     "scale.one_cell_prescriptions_per_sim_hour": largest["per_sim_hour"],
                     "scale.items_per_prescription": scales[0]["doses"] // scales[0]["prescriptions"],
                     "scale.rate": SCALE_RATE})
