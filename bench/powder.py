@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from bench.common import print_table, write_results
+from bench.common import parallel_map, print_table, write_results
 from dispense_common.device import SimBackend
 from shelf_weigher_node.discharge import InflightLearner
 from sim_hardware.powder import POWDERS
@@ -140,6 +140,10 @@ def run_doses(algorithm: str, powder: str, targets, repeats: int, seed: int):
     return records, rig.sim_time
 
 
+def _run_doses(args):
+    return run_doses(*args)
+
+
 def score(records) -> dict:
     """Mean/max absolute error against the truth, and the discharge rate as Table 7 computes
     it: per target the mean of grams / time, then the mean over targets."""
@@ -160,13 +164,16 @@ def run(smoke: bool, seeds=(11,)) -> dict:
     figures: dict = {"smoke": smoke, "repeats": repeats, "targets_g": ",".join(f"{t:g}" for t in targets),
                      "powders": ",".join(powders), "seeds": ",".join(str(s) for s in seeds)}
     wall0, sim_s = time.perf_counter(), 0.0
+    runs = [(algorithm, powder, targets, repeats, seed + i)
+            for algorithm in ALGORITHMS for seed in seeds for i, powder in enumerate(powders)]
+    done = iter(parallel_map(_run_doses, runs))
     results = {}
     for algorithm in ALGORITHMS:
         everything = []
         by_powder: dict = {p: [] for p in powders}
         for seed in seeds:
-            for i, powder in enumerate(powders):
-                records, spent = run_doses(algorithm, powder, targets, repeats, seed=seed + i)
+            for powder in powders:
+                records, spent = next(done)
                 records = [dict(r, seed=seed) for r in records]
                 sim_s += spent
                 everything += records
