@@ -581,33 +581,30 @@ FAULT_CODES = (errors.STALL, errors.LIMIT_SWITCH_FAULT, errors.OUT_OF_RANGE, err
                errors.UNSTABLE_READING, errors.EMPTY, errors.INTERNAL)
 
 
-def arg_float(args: dict, key: str, default: float | None = None, lo: float = -math.inf,
-              hi: float = math.inf) -> float:
+def _parsed(args: dict, key: str, default, cast, noun: str):
+    """(the text given, its value) of key=, or (None, default) when key= is absent."""
     raw = args.get(key)
     if raw is None:
         if default is None:
             raise FirmwareError(errors.BAD_ARGUMENT, f"missing {key}=")
-        return default
+        return None, default
     try:
-        value = float(raw)
+        return raw, cast(raw)
     except ValueError:
-        raise FirmwareError(errors.BAD_ARGUMENT, f"{key}={raw!r} is not a number") from None
-    if not (lo <= value <= hi) or math.isnan(value):
+        raise FirmwareError(errors.BAD_ARGUMENT, f"{key}={raw!r} is not {noun}") from None
+
+
+def arg_float(args: dict, key: str, default: float | None = None, lo: float = -math.inf,
+              hi: float = math.inf) -> float:
+    raw, value = _parsed(args, key, default, float, "a number")
+    if raw is not None and (not (lo <= value <= hi) or math.isnan(value)):
         raise FirmwareError(errors.OUT_OF_RANGE, f"{key}={raw} outside [{lo:g}, {hi:g}]")
     return value
 
 
 def arg_int(args: dict, key: str, default: int | None = None, lo: int = -(2**31), hi: int = 2**31) -> int:
-    raw = args.get(key)
-    if raw is None:
-        if default is None:
-            raise FirmwareError(errors.BAD_ARGUMENT, f"missing {key}=")
-        return default
-    try:
-        value = int(raw)
-    except ValueError:
-        raise FirmwareError(errors.BAD_ARGUMENT, f"{key}={raw!r} is not an integer") from None
-    if not lo <= value <= hi:
+    raw, value = _parsed(args, key, default, int, "an integer")
+    if raw is not None and not lo <= value <= hi:
         raise FirmwareError(errors.OUT_OF_RANGE, f"{key}={raw} outside [{lo}, {hi}]")
     return value
 

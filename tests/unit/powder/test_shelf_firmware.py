@@ -1,7 +1,8 @@
 import pytest
 
 from dispense_common import errors
-from dispense_common.errors import DeviceError
+from dispense_common.errors import DeviceError, FirmwareError
+from sim_hardware.stepper import arg_float, arg_int
 
 from .conftest import TAGS, at_gallipot, make_shelf
 
@@ -11,6 +12,27 @@ def fails_with(code, call, *args, **kwargs):
         call(*args, **kwargs)
     assert exc.value.code == code, exc.value
     return exc.value
+
+
+def test_argument_parsing_names_the_argument_and_the_fault():
+    def fault(parse, **given):
+        with pytest.raises(FirmwareError) as exc:
+            parse(given, "n", lo=0, hi=100)
+        return exc.value.code, str(exc.value)
+
+    assert arg_float({}, "n", default=2.5) == 2.5
+    assert arg_float({"n": "3.25"}, "n") == 3.25
+    assert arg_int({"n": "7"}, "n") == 7
+    code, text = fault(arg_float)
+    assert code == errors.BAD_ARGUMENT and "missing n=" in text
+    code, text = fault(arg_float, n="heavy")
+    assert code == errors.BAD_ARGUMENT and "'heavy' is not a number" in text
+    assert fault(arg_float, n="nan")[0] == errors.OUT_OF_RANGE
+    code, text = fault(arg_float, n="101")
+    assert code == errors.OUT_OF_RANGE and "n=101 outside [0, 100]" in text
+    code, text = fault(arg_int, n="7.5")
+    assert code == errors.BAD_ARGUMENT and "'7.5' is not an integer" in text
+    assert fault(arg_int, n="-1")[0] == errors.OUT_OF_RANGE
 
 
 def test_id_and_status(shelf):
@@ -26,6 +48,8 @@ def test_unknown_command_and_bad_arguments(shelf):
     fails_with(errors.UNKNOWN_COMMAND, s.request, "FLY")
     fails_with(errors.BAD_ARGUMENT, s.request, "RATE", sps=40)
     fails_with(errors.BAD_ARGUMENT, s.request, "MOVE", slot="x")
+    fails_with(errors.BAD_ARGUMENT, s.request, "MOVE", slot="1.5")
+    fails_with(errors.BAD_ARGUMENT, s.request, "MOVE")
 
 
 def test_home_then_move_reports_figure_24_fields(homed_shelf):
