@@ -279,12 +279,15 @@ def table3(seed: int, herbs=None, iterations: int = cal.PAPER_ITERATIONS) -> dic
     return out
 
 
-def table4(models: dict, seed: int, strategy: Strategy = PAPER, motion: Motion = PAPER_MOTION,
+def table4(models, seed: int, strategy: Strategy = PAPER, motion: Motion = PAPER_MOTION,
            herbs=None, packets: int = PACKETS) -> dict:
-    """Yi Guan Jian x `packets` on a freshly filled cell with one width model per herb.
+    """Yi Guan Jian x `packets` on a freshly filled cell with one width model per herb (`models`:
+    {herb: model}, or a function of the cell giving them, for models that read the simulation).
     Returns {herb: {"errors": [true - target per packet], "cycles": [...], "result": HerbResult},
     "exec_time_s": simulated seconds from the first drawer opening to the last pour}."""
     cell = make_cell(seed, motion)
+    if callable(models):
+        models = models(cell)
     t0 = cell.now()
     out: dict = {}
     for i, (key, _, grams) in enumerate(YI_GUAN_JIAN):

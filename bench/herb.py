@@ -9,6 +9,13 @@ overlapped with the arm (see claw_cell_node/retrieval.py), the next grasp's imag
 of the drawer so the vision computes while the claw places (bench/calibration_herb.py). A threshold sweep gives each side's
 error-versus-grasps curve; a fit of execution time against grasps gives the time budget.
 
+The oracle is a bound, not an algorithm: our loop and motion with a width model that reads the
+simulation's own expected grams at the scanned point (`OracleWidth`), so only the chance draw of
+which pieces the jaws keep is left. What the oracle cannot reach at a given number of grasps, no
+width model of what the cell observes can reach on this simulation. Beside ours' grasps the same
+truth is noted (`TruthProbe`, read only), splitting the first grasp's scatter into the state of
+the drawer at the grasp point that ours did not predict and the chance draw.
+
     python -m bench.herb [--smoke]
 """
 import argparse
@@ -21,14 +28,16 @@ import numpy as np
 from bench.calibration_herb import (OUR_MOTION, PAPER_MOTION, PAPER_TABLE4, _mean, calibrate, dispensing_seeds,
                                     mmss, table4)
 from bench.common import print_table, write_results
+from claw_cell_node.calibration import W_MAX_MM, W_MIN_MM, WidthModel, width_on_curve
 from claw_cell_node.retrieval import OURS, PAPER
-from sim_hardware.herbs import HERBS, YI_GUAN_JIAN
+from sim_hardware.herbs import DRAWER_L_MM, DRAWER_W_MM, HERBS, YI_GUAN_JIAN, Drawer
 
 PHARMACIST_ERROR_G = (0.91, 0.91, 0.4, 0.93, 0.44, 0.98)  # herb paper Table 4, manual, average error
 PHARMACIST_TIME_S = 9 * 60 + 27  # herb paper Table 4
 TARGET_OURS_ERROR_G = 0.5  # project target: average error per herb
 PAPER_SWEEP_G = (0.5, 1.0, 1.5, 2.0)
 OURS_SWEEP_G = (0.4, 0.6, 1.0, 1.5, 2.0)
+ORACLE_SWEEP_G = (0.6, 1.0, 1.5)
 
 SIDES = {
     # name: (model key in the calibration experiment, loop strategy, host motion)
@@ -36,21 +45,124 @@ SIDES = {
     "ours": ("ours", OURS, OUR_MOTION),
     # The paper's equation and decisions with our motion only: what the motion changes alone.
     "paper_with_our_motion": ("refinement", replace(PAPER, overlap=True), OUR_MOTION),
+    # Simulation truth in our loop and motion: the bound (see OracleWidth).
+    "oracle": ("oracle", OURS, OUR_MOTION),
 }
+# The truth costs a pass over every piece of the drawer per width: a coarse grid.
+ORACLE_WIDTHS_MM = np.arange(W_MIN_MM, W_MAX_MM + 1.0, 2.5)
+
+
+def _grasp_point(features) -> tuple[float, float]:
+    """Where the firmware closes the claw for a scanned point: SimClawCell.grasp's clip and format."""
+    return (round(float(np.clip(features["x_mm"], 0.0, DRAWER_W_MM)), 1),
+            round(float(np.clip(features["y_mm"], 0.0, DRAWER_L_MM)), 1))
+
+
+class OracleWidth(WidthModel):
+    """Uses simulation truth, a bound and not an algorithm: at the scanned point, the width whose
+    grams the simulation itself expects there (`Drawer.expected_grasp`, everything but the final
+    chance draw). Before the scan (the ROI's size, and the loop's guess of the narrowest grasp's
+    grams when it weighs a top-up) our calibrated model stands in, as for ours."""
+
+    method = "oracle"
+
+    def __init__(self, drawer: Drawer, scan_model: WidthModel):
+        super().__init__()
+        self.drawer = drawer
+        self.scan_model = scan_model
+
+    def fit(self, samples):
+        return self
+
+    def _curve(self, features) -> np.ndarray:
+        """Expected grams at ORACLE_WIDTHS_MM at the scanned point, as the drawer is now."""
+        point = _grasp_point(features)
+        return np.array([self.drawer.expected_grasp(*point, w)[0] for w in ORACLE_WIDTHS_MM])
+
+    def width_for(self, grams, features=None):
+        if not features:
+            return self.scan_model.width_for(grams)
+        return width_on_curve(ORACLE_WIDTHS_MM, self._curve(features), grams)
+
+    def predict(self, width, features=None):
+        if not features:
+            return self.scan_model.predict(width)
+        return float(np.interp(width, ORACLE_WIDTHS_MM, self._curve(features)))
+
+    def params(self):
+        return {}
+
+
+class TruthProbe(WidthModel):
+    """Ours as it is, with the simulation's truth noted beside each of its grasps (read only):
+    for every grasp, (grams aimed at, grams got, the simulation's expected grams at that width and
+    point, the spread of the chance draw about them)."""
+
+    method = "ours"
+
+    def __init__(self, model: WidthModel, drawer: Drawer):
+        super().__init__()
+        self.model = model
+        self.drawer = drawer
+        self.noted: list[tuple[float, float, float, float]] = []
+        self._pending = None  # the truth at the width last given for a scanned point
+
+    def fit(self, samples):
+        return self
+
+    def width_for(self, grams, features=None):
+        width = self.model.width_for(grams, features)
+        if features:
+            self._pending = self.drawer.expected_grasp(*_grasp_point(features), round(width, 1))
+        return width
+
+    def predict(self, width, features=None):
+        return self.model.predict(width, features)
+
+    def update(self, sample):
+        self.noted.append((sample.target_g, sample.grams, *self._pending))
+        self.model.update(sample)
+
+    def params(self):
+        return self.model.params()
+
+
+def _models(exp: dict, herbs, key: str, built: list):
+    """Each herb's width model for one dispensing run, fresh from the calibration experiment, as a
+    function of the cell (the oracle and the probe read its simulated drawers); appends them to `built`."""
+    drawers = {k: f"d{i}" for i, (k, _, _) in enumerate(YI_GUAN_JIAN)}  # bench/calibration_herb.table4's ids
+
+    def make(cell):
+        def model(h):
+            drawer = cell.fw._physical(drawers[h]).physics
+            if key == "oracle":
+                return OracleWidth(drawer, copy.deepcopy(exp[h]["ours"]))
+            if key == "ours":
+                return TruthProbe(copy.deepcopy(exp[h]["ours"]), drawer)
+            return copy.deepcopy(exp[h][key])
+        models = {h: model(h) for h in herbs}
+        built.append(models)
+        return models
+    return make
 
 
 def _dispense(experiments, herbs, seeds, packets, model_key, strategy, motion) -> dict:
     err = {h: [] for h in herbs}
     cycles = {h: [] for h in herbs}
     times = []
+    built: list = []
     for i, seed in enumerate(seeds):
         exp = experiments[i % len(experiments)]
-        res = table4({h: copy.deepcopy(exp[h][model_key]) for h in herbs}, seed, strategy, motion, herbs, packets)
+        res = table4(_models(exp, herbs, model_key, built), seed, strategy, motion, herbs, packets)
         times.append(res["exec_time_s"])
         for h in herbs:
             err[h] += np.abs(res[h]["errors"]).tolist()
             cycles[h] += res[h]["cycles"]
-    return {"err": err, "cycles": cycles, "times": times,
+    # A packet's first grasp, made for the whole dose (nothing carried onto the pan before it).
+    dose = {k: g for k, _, g in YI_GUAN_JIAN}
+    first = {h: [n for models in built if isinstance(models[h], TruthProbe) for n in models[h].noted
+                 if n[0] == dose[h]] for h in herbs}
+    return {"err": err, "cycles": cycles, "times": times, "first": first,
             "avg_error_g": _mean([_mean(err[h]) for h in herbs]),
             "max_error_g": max(max(err[h]) for h in herbs),
             "avg_grasps": _mean([_mean(cycles[h]) for h in herbs]),
@@ -67,7 +179,8 @@ def run(smoke: bool = False) -> dict:
     sim_s = 0.0
 
     results = {}
-    for side, (key, strategy, motion) in SIDES.items():
+    for side in ("paper_refinement", "ours", "paper_with_our_motion"):
+        key, strategy, motion = SIDES[side]
         r = results[side] = _dispense(experiments, herbs, seeds, packets, key, strategy, motion)
         sim_s += sum(r["times"])
         for name in ("avg_error_g", "max_error_g", "avg_grasps", "exec_time_s"):
@@ -95,25 +208,57 @@ def run(smoke: bool = False) -> dict:
                 [["time", mmss(PHARMACIST_TIME_S), mmss(paper_time), mmss(results["paper_refinement"]["exec_time_s"]),
                   mmss(results["paper_with_our_motion"]["exec_time_s"]), mmss(results["ours"]["exec_time_s"])]])
 
-    # Error against grasps: each side's threshold sweep.
+    # What the first grasp's scatter is made of: the simulation's state at the grasp point, which
+    # ours did not predict, and the chance draw of which pieces the jaws keep, which nothing can.
+    rows = []
+    first = results["ours"]["first"]
+    for h in (*herbs, "all"):
+        noted = np.array([n for k in herbs for n in first[k]] if h == "all" else first[h]).reshape(-1, 4)
+        aim, got, mean, draw = noted.T
+        parts = {"rms_error_g": np.sqrt(np.mean((got - aim) ** 2)), "state_g": np.sqrt(np.mean((mean - aim) ** 2)),
+                 "draw_g": np.sqrt(np.mean(draw ** 2))}
+        for name, value in parts.items():
+            figures[f"ours.first_grasp.{name}.{h}"] = round(float(value), 3)
+        rows.append([HERBS[h].name if h in HERBS else h, len(aim), *(round(float(v), 2) for v in parts.values()),
+                     round(float(parts["draw_g"] ** 2 / parts["rms_error_g"] ** 2), 2)])
+    print_table("Ours' first grasp of each packet: rms of (grams - dose) and its parts, from simulation truth "
+                "at each grasp", ["herb", "grasps", "rms error g", "sim state ours missed g", "chance draw g",
+                                  "draw share of variance"], rows)
+
+    # Error against grasps: each side's threshold sweep, the bound's beside them.
     curve_rows = []
     fit = {}
-    for side, thresholds in (("paper_refinement", PAPER_SWEEP_G), ("ours", OURS_SWEEP_G)):
+    for side, thresholds in (("paper_refinement", PAPER_SWEEP_G), ("ours", OURS_SWEEP_G),
+                             ("oracle", ORACLE_SWEEP_G)):
         key, strategy, motion = SIDES[side]
         points = []
         for thr in (thresholds[1:2] if smoke else thresholds):
             r = _dispense(experiments, herbs, seeds, packets, key, replace(strategy, threshold_g=thr), motion)
             sim_s += sum(r["times"])
-            points.append((thr, r["avg_error_g"], r["avg_grasps"], r["exec_time_s"]))
-            tag = f"sweep.{side}.thr_{thr:g}"
+            worst_herb = max(_mean(r["err"][h]) for h in herbs)
+            points.append((thr, r["avg_error_g"], r["avg_grasps"], r["exec_time_s"], worst_herb))
+            tag = f"{side}.thr_{thr:g}" if side == "oracle" else f"sweep.{side}.thr_{thr:g}"
             figures[f"{tag}.avg_error_g"] = round(r["avg_error_g"], 3)
+            figures[f"{tag}.worst_herb_error_g"] = round(worst_herb, 3)
             figures[f"{tag}.avg_grasps"] = round(r["avg_grasps"], 3)
             figures[f"{tag}.exec_time_s"] = round(r["exec_time_s"], 1)
-            curve_rows.append([side, thr, round(r["avg_error_g"], 3), round(r["avg_grasps"], 3),
+            curve_rows.append([side + (" (simulation truth)" if side == "oracle" else ""), thr,
+                               round(r["avg_error_g"], 3), round(worst_herb, 3), round(r["avg_grasps"], 3),
                                mmss(r["exec_time_s"])])
         fit[side] = points
-    print_table("Error versus grasps (threshold sweep)", ["side", "threshold g", "avg error g", "avg grasps",
-                                                          "sim time"], curve_rows)
+    print_table("Error versus grasps (threshold sweep; the oracles read simulation truth: bounds, not algorithms)",
+                ["side", "threshold g", "avg error g", "worst herb g", "avg grasps", "sim time"], curve_rows)
+    # The target (every herb <= 0.5 g within the paper's grasps) is reachable on this simulation
+    # only if the oracle reaches it, and by a model of what the cell observes only as far as the
+    # state ours missed above is observable.
+    budget = figures["paper_refinement.avg_grasps"]
+    reach = [p for p in fit["oracle"] if p[4] <= TARGET_OURS_ERROR_G and p[2] <= budget]
+    figures["oracle.pass.target_reachable"] = int(bool(reach))
+    print("oracle (simulation truth, a bound): " + (
+        f"every herb <= {TARGET_OURS_ERROR_G} g within {budget:.3f} grasps at threshold {reach[-1][0]:g} g "
+        f"({reach[-1][1]:.3f} g avg, {reach[-1][2]:.3f} grasps, {mmss(reach[-1][3])})" if reach else
+        f"no threshold reaches every herb <= {TARGET_OURS_ERROR_G} g within {budget:.3f} grasps: the target "
+        f"is out of reach on this simulation"))
 
     # Time budget: exec time ~ fixed + per-grasp x (grasps per packet x herb-packets), fitted on ours' sweep.
     herb_packets = len(herbs) * packets

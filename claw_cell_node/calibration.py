@@ -57,6 +57,19 @@ def _clamp(w: float) -> float:
     return float(np.clip(w, W_MIN_MM, W_MAX_MM))
 
 
+GRID_MM = np.arange(W_MIN_MM, W_MAX_MM + 0.5, 0.5)  # widths a grams curve is inverted on
+
+
+def width_on_curve(widths: np.ndarray, grams_curve: np.ndarray, grams: float) -> float:
+    """The smallest width whose grams reach `grams`, on the rising part of a predicted curve."""
+    rising = np.maximum.accumulate(grams_curve)
+    if grams <= rising[0]:
+        return float(widths[0])
+    if grams >= rising[-1]:
+        return float(widths[-1])
+    return float(np.interp(grams, rising, widths))
+
+
 class WidthModel(ABC):
     """Common interface; subclasses set `method`."""
 
@@ -195,7 +208,6 @@ class AdaptiveWidth(WidthModel):
     `width_for` inverts the predicted (monotone over the claw range) curve numerically."""
 
     method = "ours"
-    _GRID = np.arange(W_MIN_MM, W_MAX_MM + 0.5, 0.5)
 
     def __init__(self, lam: float = 0.95, noise_g: float = 1.0, prior_scale: float = 10.0):
         super().__init__()
@@ -240,14 +252,7 @@ class AdaptiveWidth(WidthModel):
         return self._phi(width, features) @ self.theta
 
     def width_for(self, grams, features=None):
-        curve = self.predict(self._GRID, features)
-        # The smallest width whose predicted grams reach the target, on the rising part of the curve.
-        rising = np.maximum.accumulate(curve)
-        if grams <= rising[0]:
-            return float(self._GRID[0])
-        if grams >= rising[-1]:
-            return float(self._GRID[-1])
-        return float(np.interp(grams, rising, self._GRID))
+        return width_on_curve(GRID_MM, self.predict(GRID_MM, features), grams)
 
     def update(self, sample: GraspSample) -> None:
         super().update(sample)

@@ -151,7 +151,7 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
 def _grasp_more(cell, drawer, missing_g, reading, model, strategy, out) -> float:
     """One grasp cycle for `missing_g`: scan, grasp, place, weigh. Returns the new reading."""
     scan = cell.scan(drawer, model.width_for(missing_g))
-    features = {"fill": scan.fill, "bed_mm": scan.bed_mm}
+    features = {"fill": scan.fill, "bed_mm": scan.bed_mm, "x_mm": scan.x, "y_mm": scan.y}
     width = model.width_for(missing_g, features)
     try:
         cell.grasp(drawer, scan, width)

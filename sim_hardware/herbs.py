@@ -223,6 +223,24 @@ class GraspResult:
     pushed: int  # pieces shoved aside
 
 
+@dataclass
+class _Closing:
+    """The claw about to close: where, and per piece of the drawer what the jaws do to it."""
+
+    x0: float
+    y0: float
+    w: float
+    contact: float
+    dx: np.ndarray
+    dy: np.ndarray
+    ex: np.ndarray
+    ey: np.ndarray
+    frac_x: np.ndarray
+    frac_y: np.ndarray
+    touched: np.ndarray
+    p_capture: np.ndarray
+
+
 def jaw_sag(opening_mm):
     """Height a jaw tip rises above its closed position when opened to `opening_mm` (arc of the jaw)."""
     half = np.minimum(np.asarray(opening_mm, dtype=float) / 2.0, JAW_RADIUS_MM)
@@ -350,8 +368,8 @@ class Drawer:
         return float(patch.mean()) if patch.size else 0.0
 
     # -- the claw ------------------------------------------------------------------------------
-    def grasp(self, x: float, y: float, width_mm: float) -> GraspResult:
-        """Lower the open claw at (x, y) until the tips meet the bed, sink, close, lift."""
+    def _closing(self, x: float, y: float, width_mm: float) -> _Closing:
+        """Where the claw closes at (x, y) with `width_mm` and each piece's odds under it."""
         h, p = self.herb, self.pieces
         w = float(np.clip(width_mm, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
         x0 = float(np.clip(x, CLAW_BREADTH_MM / 2, DRAWER_W_MM - CLAW_BREADTH_MM / 2))
@@ -369,27 +387,43 @@ class Drawer:
         touched = (frac_x > 0) & (frac_y > 0) & (p.z >= contact - reach)
         share = frac_x * frac_y
         p_capture = np.clip(0.5 + EDGE_STEEPNESS * (share - 0.5), 0, 1) * h.wedge ** p.pushed
-        captured = touched & (self.rng.random(len(p)) < p_capture)
-        shoved = touched & ~captured & ((frac_x < 1) | (frac_y < 1))
+        return _Closing(x0, y0, w, contact, dx, dy, ex, ey, frac_x, frac_y, touched, p_capture)
+
+    def expected_grasp(self, x: float, y: float, width_mm: float) -> tuple[float, float]:
+        """Simulation truth, read only (nothing moves, no random number is drawn): mean and
+        standard deviation of the grams a grasp at (x, y) with `width_mm` would put on the pan,
+        over the chance draws of which touched pieces the jaws keep and which fall on the way."""
+        c = self._closing(x, y, width_mm)
+        m = self.pieces.mass[c.touched]
+        # A piece reaches the pan with chance p_capture (1 - drop_p), independently of the others.
+        q = c.p_capture[c.touched] * (1 - self.herb.drop_p)
+        return float((m * q).sum()), float(np.sqrt((m * m * q * (1 - q)).sum()))
+
+    def grasp(self, x: float, y: float, width_mm: float) -> GraspResult:
+        """Lower the open claw at (x, y) until the tips meet the bed, sink, close, lift."""
+        h, p = self.herb, self.pieces
+        c = self._closing(x, y, width_mm)
+        captured = c.touched & (self.rng.random(len(p)) < c.p_capture)
+        shoved = c.touched & ~captured & ((c.frac_x < 1) | (c.frac_y < 1))
         portion = Portion(h.key, p.take(captured))
         n_shoved = int(shoved.sum())
         if n_shoved:
-            self._shove(shoved, x0, y0, w, dx, dy, ex, ey, frac_x, frac_y)
+            self._shove(shoved, c)
         self.pieces = p.take(~captured)
         self._surface = None
         if n_shoved:
             self._settle_on_top(shoved[~captured])
-        return GraspResult(portion, x0, y0, w, contact, n_shoved)
+        return GraspResult(portion, c.x0, c.y0, c.w, c.contact, n_shoved)
 
-    def _shove(self, mask, x0, y0, w, dx, dy, ex, ey, frac_x, frac_y) -> None:
+    def _shove(self, mask, c: _Closing) -> None:
         """Pieces the jaws only partly covered are pushed out past the nearer jaw edge, tumbled."""
         p = self.pieces
-        along_y = mask & (frac_y <= frac_x)
+        along_y = mask & (c.frac_y <= c.frac_x)
         along_x = mask & ~along_y
-        p.y[along_y] = np.clip(y0 + np.sign(dy[along_y] + 1e-9) * (w / 2 + ey[along_y]),
-                               ey[along_y], DRAWER_L_MM - ey[along_y])
-        p.x[along_x] = np.clip(x0 + np.sign(dx[along_x] + 1e-9) * (CLAW_BREADTH_MM / 2 + ex[along_x]),
-                               ex[along_x], DRAWER_W_MM - ex[along_x])
+        p.y[along_y] = np.clip(c.y0 + np.sign(c.dy[along_y] + 1e-9) * (c.w / 2 + c.ey[along_y]),
+                               c.ey[along_y], DRAWER_L_MM - c.ey[along_y])
+        p.x[along_x] = np.clip(c.x0 + np.sign(c.dx[along_x] + 1e-9) * (CLAW_BREADTH_MM / 2 + c.ex[along_x]),
+                               c.ex[along_x], DRAWER_W_MM - c.ex[along_x])
         p.theta[mask] = self.rng.uniform(0, np.pi, int(mask.sum()))
         p.pushed[mask] += 1
 

@@ -128,3 +128,11 @@ def test_grasp_volume_experiment_runs_every_method():
     assert len(out["database"]) == 6
     for m in ("interpolation", "least_squares", "refinement", "ours"):
         assert out[m].r2 is not None and out[m].r2 > 0.5
+
+
+def test_width_on_curve_inverts_the_rising_part_and_clamps():
+    widths = np.array([10.0, 20.0, 30.0, 40.0])
+    curve = np.array([1.0, 3.0, 2.0, 5.0])  # dips at 30 mm: the rising envelope is 1, 3, 3, 5
+    assert cal.width_on_curve(widths, curve, 2.0) == pytest.approx(15.0)
+    assert cal.width_on_curve(widths, curve, 4.0) == pytest.approx(35.0)
+    assert cal.width_on_curve(widths, curve, 0.5) == 10.0 and cal.width_on_curve(widths, curve, 9.0) == 40.0

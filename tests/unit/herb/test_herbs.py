@@ -86,3 +86,29 @@ def test_empty_drawer_and_wrong_herb():
     other = _drawer("barbary_wolfberry").grasp(70, 85, 60).portion
     with pytest.raises(ValueError):
         d.put_back(other, 70, 85)
+
+
+def test_expected_grasp_reads_without_touching_the_drawer():
+    d = _drawer("chinese_angelica", seed=4)
+    x_before, state = d.pieces.x.copy(), d.rng.bit_generator.state
+    first = d.expected_grasp(60, 90, 70)
+    assert d.expected_grasp(60, 90, 70) == first
+    assert np.array_equal(d.pieces.x, x_before) and d.rng.bit_generator.state == state
+    # and the grasp that follows is the one the drawer would have made without the look
+    twin = _drawer("chinese_angelica", seed=4)
+    assert d.grasp(60, 90, 70).portion.grams == twin.grasp(60, 90, 70).portion.grams
+
+
+@pytest.mark.parametrize("key", ["dwarf_lilyturf_tuber", "dried_rehmannia_root"])
+def test_expected_grasp_is_the_mean_and_spread_of_the_capture_draw(key):
+    h = HERBS[key]
+    d = _drawer(key, seed=2)
+    mean, sd = d.expected_grasp(70, 85, 60)
+    got = []
+    for seed in range(300):
+        twin = _drawer(key, seed=2)
+        twin.rng = np.random.default_rng(1000 + seed)  # only the capture draw differs
+        got.append(twin.grasp(70, 85, 60).portion.grams * (1 - h.drop_p))  # drop_p: fallen on the way, on average
+    assert np.mean(got) == pytest.approx(mean, abs=3 * sd / np.sqrt(len(got)))
+    assert np.std(got) == pytest.approx(sd, rel=0.2)
+    assert 0 < sd < 0.2 * mean  # a draw over many pieces: far narrower than the grasp

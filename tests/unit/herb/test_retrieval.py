@@ -143,3 +143,14 @@ def test_fill_packet_one_goal_at_a_time_like_the_node():
     second, carried = fill_packet(cell, "d0", 9.0, 1, MODEL, PAPER, "x", carried, True, out)
     assert not carried and second.grasps == 1 and out.packets == [first, second]
     assert cell.packets == {0: pytest.approx(9.0), 1: pytest.approx(9.0)}
+
+
+def test_the_model_sees_the_scanned_grasp_point():
+    seen = []
+
+    class Noting(cal.LeastSquares):
+        def width_for(self, grams, features=None):
+            seen.append(features)
+            return super().width_for(grams, features)
+    dispense_herb(ScriptedCell([9.0]), "d0", 9.0, [0], Noting(5.0, 10.0), PAPER)
+    assert seen == [None, {"fill": 1.0, "bed_mm": 25.0, "x_mm": 70.0, "y_mm": 85.0}]

@@ -1,0 +1,62 @@
+"""The benchmark's oracle width model and truth probe, which read the simulated drawer (bounds and
+records, not algorithms)."""
+import pathlib
+
+import numpy as np
+import pytest
+
+from bench.herb import OracleWidth, TruthProbe
+from claw_cell_node import calibration as cal
+from claw_cell_node.calibration import GraspSample
+from sim_hardware.herbs import HERBS, Drawer
+
+AT = {"fill": 1.0, "bed_mm": 25.0, "x_mm": 50.0, "y_mm": 100.0}
+
+
+def _drawer(seed=3):
+    return Drawer(HERBS["radix_glehniae"], 250.0, np.random.default_rng(seed))
+
+
+def _scan_model():
+    return cal.LeastSquares(5.0, 10.0)
+
+
+def test_oracle_aims_at_the_simulations_own_expectation_there():
+    d = _drawer()
+    oracle = OracleWidth(d, _scan_model())
+    w = oracle.width_for(8.0, AT)
+    mean, _ = d.expected_grasp(50.0, 100.0, w)
+    assert mean == pytest.approx(8.0, abs=0.15)  # the 2.5 mm grid's interpolation
+    assert oracle.predict(w, AT) == pytest.approx(8.0, abs=0.01)
+    # before the scan, the calibrated model: the ROI's size
+    assert oracle.width_for(8.0) == _scan_model().width_for(8.0)
+
+
+def test_oracle_follows_the_drawer_as_it_is_grasped_from():
+    d = _drawer()
+    oracle = OracleWidth(d, _scan_model())
+    before = oracle.predict(60.0, AT)
+    d.grasp(50.0, 100.0, 60.0)  # the crater where the oracle looks
+    assert oracle.predict(60.0, AT) < 0.5 * before
+
+
+def test_probe_passes_the_model_through_and_notes_the_truth_of_each_grasp():
+    d = _drawer()
+    inner = cal.AdaptiveWidth().fit([GraspSample(w, w / 8, None, 1.0, 25.0) for w in range(30, 120, 10)])
+    twin = cal.AdaptiveWidth().fit([GraspSample(w, w / 8, None, 1.0, 25.0) for w in range(30, 120, 10)])
+    probe = TruthProbe(inner, d)
+    w = probe.width_for(9.0, AT)
+    assert w == twin.width_for(9.0, AT) and probe.predict(w, AT) == twin.predict(w, AT)
+    truth = d.expected_grasp(50.0, 100.0, round(w, 1))
+    got = d.grasp(50.0, 100.0, w).portion.grams
+    probe.update(GraspSample(w, got, 9.0, 1.0, 25.0))
+    assert probe.noted == [(9.0, got, *truth)]
+    assert inner.history and inner.history[-1].grams == got  # the model learnt from it as ours does
+
+
+def test_only_the_benchmark_reads_the_simulations_truth():
+    root = pathlib.Path(__file__).resolve().parents[3]
+    for package in ("claw_cell_node", "vision_node", "master_node", "dispense_common", "dispense_tools"):
+        for path in (root / package).rglob("*.py"):
+            text = path.read_text()
+            assert "expected_grasp" not in text and "OracleWidth" not in text, path
