@@ -16,10 +16,14 @@ width model of what the cell observes can reach on this simulation. Beside ours'
 truth is noted (`TruthProbe`, read only), splitting the first grasp's scatter into the state of
 the drawer at the grasp point that ours did not predict and the chance draw.
 
+Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
+calibration's models, so the runs share both cores and the figures are those of a serial run.
+
     python -m bench.herb [--smoke]
 """
 import argparse
 import copy
+import functools
 import time
 from dataclasses import replace
 
@@ -27,7 +31,7 @@ import numpy as np
 
 from bench.calibration_herb import (OUR_MOTION, PAPER_MOTION, PAPER_TABLE4, _mean, calibrate, dispensing_seeds,
                                     mmss, table4)
-from bench.common import print_table, write_results
+from bench.common import parallel_map, print_table, write_results
 from claw_cell_node.calibration import W_MAX_MM, W_MIN_MM, WidthModel, width_on_curve
 from claw_cell_node.retrieval import OURS, PAPER
 from sim_hardware.herbs import DRAWER_L_MM, DRAWER_W_MM, HERBS, YI_GUAN_JIAN, Drawer
@@ -127,46 +131,51 @@ class TruthProbe(WidthModel):
         return self.model.params()
 
 
-def _models(exp: dict, herbs, key: str, built: list):
-    """Each herb's width model for one dispensing run, fresh from the calibration experiment, as a
-    function of the cell (the oracle and the probe read its simulated drawers); appends them to `built`."""
+def _dispense_job(job, herbs, packets) -> dict:
+    """One dispensing run for `parallel_map`: (side's model key, strategy, motion, the calibration's
+    models, seed) -> each herb's |errors| and grasps per packet, the run's simulated time, and for
+    ours the truth noted beside every grasp. The run builds its own cell from its seed and refines
+    its own copy of the models, so it is the same run wherever and in whatever order it runs."""
+    key, strategy, motion, calibrated, seed = job
+    calibrated = copy.deepcopy(calibrated)
     drawers = {k: f"d{i}" for i, (k, _, _) in enumerate(YI_GUAN_JIAN)}  # bench/calibration_herb.table4's ids
+    models: dict = {}
 
-    def make(cell):
-        def model(h):
-            drawer = cell.fw._physical(drawers[h]).physics
-            if key == "oracle":
-                return OracleWidth(drawer, copy.deepcopy(exp[h]["ours"]))
-            if key == "ours":
-                return TruthProbe(copy.deepcopy(exp[h]["ours"]), drawer)
-            return copy.deepcopy(exp[h][key])
-        models = {h: model(h) for h in herbs}
-        built.append(models)
-        return models
-    return make
-
-
-def _dispense(experiments, herbs, seeds, packets, model_key, strategy, motion) -> dict:
-    err = {h: [] for h in herbs}
-    cycles = {h: [] for h in herbs}
-    times = []
-    built: list = []
-    for i, seed in enumerate(seeds):
-        exp = experiments[i % len(experiments)]
-        res = table4(_models(exp, herbs, model_key, built), seed, strategy, motion, herbs, packets)
-        times.append(res["exec_time_s"])
+    def width_models(cell):
         for h in herbs:
-            err[h] += np.abs(res[h]["errors"]).tolist()
-            cycles[h] += res[h]["cycles"]
-    # A packet's first grasp, made for the whole dose (nothing carried onto the pan before it).
+            drawer = cell.fw._physical(drawers[h]).physics
+            models[h] = (OracleWidth(drawer, calibrated[h]) if key == "oracle" else
+                         TruthProbe(calibrated[h], drawer) if key == "ours" else calibrated[h])
+        return models
+
+    res = table4(width_models, seed, strategy, motion, herbs, packets)
+    return {"err": {h: np.abs(res[h]["errors"]).tolist() for h in herbs},
+            "cycles": {h: res[h]["cycles"] for h in herbs}, "exec_time_s": res["exec_time_s"],
+            "noted": {h: models[h].noted for h in herbs if isinstance(models[h], TruthProbe)}}
+
+
+def _dispense_all(experiments, herbs, seeds, packets, configs: dict) -> dict:
+    """Every config {name: (model key, strategy, motion)} on every seed, the runs on all cores;
+    returns {name: that config's figures over the seeds}."""
+    jobs = [(key, strategy, motion, {h: experiments[i % len(experiments)][h]["ours" if key == "oracle" else key]
+                                     for h in herbs}, seed)
+            for key, strategy, motion in configs.values() for i, seed in enumerate(seeds)]
+    runs = iter(parallel_map(functools.partial(_dispense_job, herbs=herbs, packets=packets), jobs))
     dose = {k: g for k, _, g in YI_GUAN_JIAN}
-    first = {h: [n for models in built if isinstance(models[h], TruthProbe) for n in models[h].noted
-                 if n[0] == dose[h]] for h in herbs}
-    return {"err": err, "cycles": cycles, "times": times, "first": first,
-            "avg_error_g": _mean([_mean(err[h]) for h in herbs]),
-            "max_error_g": max(max(err[h]) for h in herbs),
-            "avg_grasps": _mean([_mean(cycles[h]) for h in herbs]),
-            "exec_time_s": _mean(times)}
+    out = {}
+    for name in configs:
+        done = [next(runs) for _ in seeds]
+        err = {h: [e for r in done for e in r["err"][h]] for h in herbs}
+        cycles = {h: [c for r in done for c in r["cycles"][h]] for h in herbs}
+        times = [r["exec_time_s"] for r in done]
+        # A packet's first grasp, made for the whole dose (nothing carried onto the pan before it).
+        first = {h: [n for r in done for n in r["noted"].get(h, []) if n[0] == dose[h]] for h in herbs}
+        out[name] = {"err": err, "cycles": cycles, "times": times, "first": first,
+                     "avg_error_g": _mean([_mean(err[h]) for h in herbs]),
+                     "max_error_g": max(max(err[h]) for h in herbs),
+                     "avg_grasps": _mean([_mean(cycles[h]) for h in herbs]),
+                     "exec_time_s": _mean(times)}
+    return out
 
 
 def run(smoke: bool = False) -> dict:
@@ -176,13 +185,20 @@ def run(smoke: bool = False) -> dict:
     packets = 2 if smoke else 5
     order = [k for k, _, _ in YI_GUAN_JIAN]
     figures: dict = {"smoke": int(smoke), "runs": len(seeds), "packets": packets, "herbs": len(herbs)}
-    sim_s = 0.0
 
-    results = {}
-    for side in ("paper_refinement", "ours", "paper_with_our_motion"):
+    sweeps = {side: (thresholds[1:2] if smoke else thresholds) for side, thresholds in
+              (("paper_refinement", PAPER_SWEEP_G), ("ours", OURS_SWEEP_G), ("oracle", ORACLE_SWEEP_G))}
+    sides = ("paper_refinement", "ours", "paper_with_our_motion")
+    # A side's own threshold is also a point of its sweep: run once, the same run.
+    configs = {}
+    for side, thresholds in [(s, (SIDES[s][1].threshold_g,)) for s in sides] + list(sweeps.items()):
         key, strategy, motion = SIDES[side]
-        r = results[side] = _dispense(experiments, herbs, seeds, packets, key, strategy, motion)
-        sim_s += sum(r["times"])
+        configs.update({(side, thr): (key, replace(strategy, threshold_g=thr), motion) for thr in thresholds})
+    results = _dispense_all(experiments, herbs, seeds, packets, configs)
+    sim_s = sum(sum(r["times"]) for r in results.values())
+
+    for side in sides:
+        r = results[side] = results[(side, SIDES[side][1].threshold_g)]
         for name in ("avg_error_g", "max_error_g", "avg_grasps", "exec_time_s"):
             figures[f"{side}.{name}"] = round(r[name], 3)
         for h in herbs:
@@ -228,13 +244,10 @@ def run(smoke: bool = False) -> dict:
     # Error against grasps: each side's threshold sweep, the bound's beside them.
     curve_rows = []
     fit = {}
-    for side, thresholds in (("paper_refinement", PAPER_SWEEP_G), ("ours", OURS_SWEEP_G),
-                             ("oracle", ORACLE_SWEEP_G)):
-        key, strategy, motion = SIDES[side]
+    for side, thresholds in sweeps.items():
         points = []
-        for thr in (thresholds[1:2] if smoke else thresholds):
-            r = _dispense(experiments, herbs, seeds, packets, key, replace(strategy, threshold_g=thr), motion)
-            sim_s += sum(r["times"])
+        for thr in thresholds:
+            r = results[(side, thr)]
             worst_herb = max(_mean(r["err"][h]) for h in herbs)
             points.append((thr, r["avg_error_g"], r["avg_grasps"], r["exec_time_s"], worst_herb))
             tag = f"{side}.thr_{thr:g}" if side == "oracle" else f"sweep.{side}.thr_{thr:g}"
