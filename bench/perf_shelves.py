@@ -2,7 +2,7 @@
 
 Each shelf is a real ShelfWeigherNode (namespace /[cell/]shelf_N, serial driver on its simulated
 port, the parameters of config/params/shelf_1.yaml but its own shelf number, slot count and
-cell's lift); all of them spin in one MultiThreadedExecutor, each given its command-line
+cell's lift), brought up one after another; all of them spin in one MultiThreadedExecutor, each given its command-line
 arguments as the launcher builds them (ros_args).
 
     python -m bench.perf_shelves --ports-file run/ports.json --shelves '[["", 1, 5], ["powder_2/", 1, 5]]' --state-dir run/state
@@ -13,6 +13,7 @@ import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 
 from dispense_tools.launcher import ros_args
 from shelf_weigher_node.node import ShelfWeigherNode
@@ -22,7 +23,8 @@ def shelf_params(shelf: int, slots: int, port: str, state_dir: str, cell: str = 
     # The values of config/params/shelf_N.yaml, plus what the launcher adds for a simulated cell.
     return {"shelf": shelf, "slots": slots, "controller": "ours", "profile": "scurve",
             "sample_rate_sps": 80, "telemetry_hz": 10.0, "lift_namespace": f"/{cell}lift",
-            "port": port, "driver": "serial", "use_sim_time": True, "state_dir": state_dir}
+            "port": port, "driver": "serial", "use_sim_time": True, "state_dir": state_dir,
+            "autostart": False}
 
 
 def make_shelf(cell: str, shelf: int, slots: int, ports: dict, state_dir: str) -> ShelfWeigherNode:
@@ -43,6 +45,12 @@ def main(argv=None) -> int:
     nodes = []
     try:
         nodes = [make_shelf(cell, int(n), int(k), ports, args.state_dir) for cell, n, k in json.loads(args.shelves)]
+        # One at a time, as the launcher's separate processes come up: twenty shelves homing at
+        # once at the simulation's speed kept the simulated hardware from answering a STATUS
+        # within the link's 6 tries of 0.3 s, and that shelf stayed inactive.
+        for node in nodes:
+            if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+                node.trigger_activate()
         # Every busy shelf holds a thread for its whole dose and waits in it on the lift, whose
         # answers need further threads: two per shelf and a few to spare.
         executor = MultiThreadedExecutor(num_threads=2 * len(nodes) + 4)
