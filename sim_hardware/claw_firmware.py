@@ -26,6 +26,7 @@ from dispense_common.protocol import Event
 from sim_hardware.herbs import (CLAW_MAX_W_MM, CLAW_MIN_W_MM, DRAWER_DEPTH_MM, DRAWER_L_MM, DRAWER_W_MM, HERBS,
                                 YI_GUAN_JIAN, Drawer, Portion)
 from sim_hardware.loadcell import TAL220_5KG, LoadCell
+from sim_hardware.stepper import arg_float
 from sim_hardware.telemetry import TelemetryRate
 from vision_node import kinematics as kin
 
@@ -164,6 +165,11 @@ class ClawFirmware:
         out, self._truth = self._truth, []
         return out
 
+    def drawer(self, drawer_id: str) -> Drawer:
+        """The pieces in a drawer, as the simulation holds them: simulation truth, for benchmarks
+        that measure against it; nothing the cell's own software may read."""
+        return self._physical(drawer_id).physics
+
     def handle(self, req_id: int, name: str, args: dict[str, str]) -> dict[str, str]:
         immediate = {"ID": self._id, "STATUS": self._status, "ESTOP": self._cmd_estop, "RESET": self._reset,
                      "TAG": self._tag, "TELEM": self._telem}
@@ -297,8 +303,8 @@ class ClawFirmware:
         return {"tag": d.tag}
 
     def _telem(self, args):
-        hz = self._float(args, "hz", 0.0, 100.0)
-        idle_hz = self._float(args, "idle_hz", 0.0, 100.0, default=hz)
+        hz = arg_float(args, "hz", lo=0.0, hi=100.0)
+        idle_hz = arg_float(args, "idle_hz", default=hz, lo=0.0, hi=100.0)
         self._telem_next = self._t + (1.0 / hz if hz > 0 else 0.0)
         return self._telem_rate.set(hz, idle_hz)
 
@@ -314,21 +320,6 @@ class ClawFirmware:
             self._events.append(Event("telemetry", "AX", {
                 "axis": axis, "steps": str(int(round(mm * COUNTS_PER_MM[axis]))), "mm": _f(mm),
                 "moving": "1" if moving else "0", "lim": "1" if abs(mm - limits[axis]) < 0.01 else "0"}))
-
-    # ---- argument helpers ------------------------------------------------------------------
-    @staticmethod
-    def _float(args, key, lo=-math.inf, hi=math.inf, default=None) -> float:
-        if key not in args:
-            if default is not None:
-                return default
-            raise FirmwareError(errors.BAD_ARGUMENT, f"missing {key}")
-        try:
-            value = float(args[key])
-        except ValueError:
-            raise FirmwareError(errors.BAD_ARGUMENT, f"{key}={args[key]!r} is not a number") from None
-        if not lo <= value <= hi or math.isnan(value):
-            raise FirmwareError(errors.OUT_OF_RANGE, f"{key}={value} outside {lo}..{hi}")
-        return value
 
     def _physical(self, drawer_id: str) -> DrawerState:
         return self.world.at_slot[self._config[drawer_id]]
@@ -422,10 +413,10 @@ class ClawFirmware:
         return run()
 
     def _move_cmd(self, args):
-        target = np.array([self._float(args, k, 0.0, m) for k, m in zip("xyz", kin.PLATFORM_MAX_MM)])
+        target = np.array([arg_float(args, k, lo=0.0, hi=m) for k, m in zip("xyz", kin.PLATFORM_MAX_MM)])
         joints = None
         if all(k in args for k in ("j1", "j2", "j3")):
-            joints = np.array([self._float(args, k, -180.0, 180.0) for k in ("j1", "j2", "j3")])
+            joints = np.array([arg_float(args, k, lo=-180.0, hi=180.0) for k in ("j1", "j2", "j3")])
         blend = self._blend(args)
 
         def run():
@@ -434,7 +425,7 @@ class ClawFirmware:
         return run()
 
     def _joints_cmd(self, args):
-        joints = np.array([self._float(args, k, -180.0, 180.0) for k in ("j1", "j2", "j3")])
+        joints = np.array([arg_float(args, k, lo=-180.0, hi=180.0) for k in ("j1", "j2", "j3")])
 
         def run():
             yield from self._segment(self.world.platform, joints)
@@ -478,9 +469,9 @@ class ClawFirmware:
 
     def _grasp(self, args):
         d = self._drawer_arg(args)
-        x = self._float(args, "x", 0.0, DRAWER_W_MM)
-        y = self._float(args, "y", 0.0, DRAWER_L_MM)
-        width = self._float(args, "width", CLAW_MIN_W_MM, CLAW_MAX_W_MM)
+        x = arg_float(args, "x", lo=0.0, hi=DRAWER_W_MM)
+        y = arg_float(args, "y", lo=0.0, hi=DRAWER_L_MM)
+        width = arg_float(args, "width", lo=CLAW_MIN_W_MM, hi=CLAW_MAX_W_MM)
         blend = self._blend(args)
         if not d.is_open:
             raise FirmwareError(errors.BAD_ARGUMENT, f"drawer {d.id} is closed")
@@ -550,7 +541,7 @@ class ClawFirmware:
         return run()
 
     def _remove(self, args):
-        grams = self._float(args, "grams", 0.0, 5000.0)
+        grams = arg_float(args, "grams", lo=0.0, hi=5000.0)
         blend = self._blend(args)
         if self.world.held is not None and len(self.world.held):
             raise FirmwareError(errors.BAD_ARGUMENT, "the claw already holds herbs")
@@ -644,7 +635,7 @@ class ClawFirmware:
         return run()
 
     def _pour(self, args):
-        packet = int(self._float(args, "packet", 0, 63))
+        packet = int(arg_float(args, "packet", lo=0, hi=63))
         dose = args.get("dose", "")
 
         def run():
