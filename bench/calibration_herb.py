@@ -68,6 +68,16 @@ PAPER_SCAN_HEIGHT_MM = kin.SCAN_HEIGHT_MM  # camera height above the drawer floo
 TICK_S = 0.05  # host polling period of the in-process firmware
 
 
+# The drawer of each herb of the cell make_cell builds.
+DRAWERS = {d["herb"]: d["id"] for d in default_drawers()}
+
+
+def grasp_point(x: float, y: float) -> tuple[float, float]:
+    """Where SimClawCell sends the claw for a scanned point: inside the drawer (the GRASP command
+    carries it to 0.1 mm)."""
+    return float(np.clip(x, 0.0, DRAWER_W_MM)), float(np.clip(y, 0.0, DRAWER_L_MM))
+
+
 class SimClawCell:
     """The retrieval loop's `ClawCell` on an in-process ClawFirmware, with the stereo camera
     model and the grasp finder in the loop (what the claw cell and vision nodes do over ROS)."""
@@ -183,8 +193,7 @@ class SimClawCell:
         return Scan(found.x_mm, found.y_mm, found.target.fill, found.bed_mm)
 
     def grasp(self, drawer: str, scan: Scan, width_mm: float) -> None:
-        x = float(np.clip(scan.x, 0.0, DRAWER_W_MM))
-        y = float(np.clip(scan.y, 0.0, DRAWER_L_MM))
+        x, y = grasp_point(scan.x, scan.y)
         self._grasped.setdefault(drawer, []).append((x, y))
         self._call("arm", "GRASP", drawer=drawer, x=f"{x:.1f}", y=f"{y:.1f}", width=f"{width_mm:.1f}",
                    **self._path())
@@ -266,10 +275,10 @@ def table3(seed: int, herbs=None, iterations: int = cal.PAPER_ITERATIONS) -> dic
     """The grasp-volume experiment for each herb: {herb: experiment dict}."""
     cell = make_cell(seed)
     out = {}
-    for i, (key, _, _) in enumerate(YI_GUAN_JIAN):
+    for key, _, _ in YI_GUAN_JIAN:
         if herbs is not None and key not in herbs:
             continue
-        drawer = f"d{i}"
+        drawer = DRAWERS[key]
         cell.open_drawer(drawer)
         truths: list = []
         out[key] = cal.grasp_volume_experiment(calibration_retrieve(cell, drawer, truths), iterations=iterations,
@@ -290,10 +299,10 @@ def table4(models, seed: int, strategy: Strategy = PAPER, motion: Motion = PAPER
         models = models(cell)
     t0 = cell.now()
     out: dict = {}
-    for i, (key, _, grams) in enumerate(YI_GUAN_JIAN):
+    for key, _, grams in YI_GUAN_JIAN:
         if herbs is not None and key not in herbs:
             continue
-        result = dispense_herb(cell, f"d{i}", grams, list(range(packets)), models[key], strategy, dose=key)
+        result = dispense_herb(cell, DRAWERS[key], grams, list(range(packets)), models[key], strategy, dose=key)
         out[key] = {"result": result, "target_g": grams}
     cell.settle_all()
     out["exec_time_s"] = cell.now() - t0

@@ -29,12 +29,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from bench.calibration_herb import (OUR_MOTION, PAPER_MOTION, PAPER_TABLE4, _mean, calibrate, dispensing_seeds,
-                                    mmss, table4)
+from bench.calibration_herb import (DRAWERS, OUR_MOTION, PAPER_MOTION, PAPER_TABLE4, _mean, calibrate,
+                                    dispensing_seeds, grasp_point, mmss, table4)
 from bench.common import parallel_map, print_table, write_results
 from claw_cell_node.calibration import W_MAX_MM, W_MIN_MM, WidthModel, width_on_curve
 from claw_cell_node.retrieval import OURS, PAPER
-from sim_hardware.herbs import DRAWER_L_MM, DRAWER_W_MM, HERBS, YI_GUAN_JIAN, Drawer
+from sim_hardware.herbs import HERBS, YI_GUAN_JIAN, Drawer
 
 PHARMACIST_ERROR_G = (0.91, 0.91, 0.4, 0.93, 0.44, 0.98)  # herb paper Table 4, manual, average error
 PHARMACIST_TIME_S = 9 * 60 + 27  # herb paper Table 4
@@ -57,9 +57,9 @@ ORACLE_WIDTHS_MM = np.arange(W_MIN_MM, W_MAX_MM + 1.0, 2.5)
 
 
 def _grasp_point(features) -> tuple[float, float]:
-    """Where the firmware closes the claw for a scanned point: SimClawCell.grasp's clip and format."""
-    return (round(float(np.clip(features["x_mm"], 0.0, DRAWER_W_MM)), 1),
-            round(float(np.clip(features["y_mm"], 0.0, DRAWER_L_MM)), 1))
+    """Where the firmware closes the claw for a scanned point, to the 0.1 mm GRASP carries."""
+    x, y = grasp_point(features["x_mm"], features["y_mm"])
+    return round(x, 1), round(y, 1)
 
 
 class OracleWidth(WidthModel):
@@ -138,12 +138,11 @@ def _dispense_job(job, herbs, packets) -> dict:
     its own copy of the models, so it is the same run wherever and in whatever order it runs."""
     key, strategy, motion, calibrated, seed = job
     calibrated = copy.deepcopy(calibrated)
-    drawers = {k: f"d{i}" for i, (k, _, _) in enumerate(YI_GUAN_JIAN)}  # bench/calibration_herb.table4's ids
     models: dict = {}
 
     def width_models(cell):
         for h in herbs:
-            drawer = cell.fw._physical(drawers[h]).physics
+            drawer = cell.fw.drawer(DRAWERS[h])
             models[h] = (OracleWidth(drawer, calibrated[h]) if key == "oracle" else
                          TruthProbe(calibrated[h], drawer) if key == "ours" else calibrated[h])
         return models
