@@ -2,8 +2,8 @@
 
 Each shelf is a real ShelfWeigherNode (namespace /[cell/]shelf_N, serial driver on its simulated
 port, the parameters of config/params/shelf_1.yaml but its own shelf number, slot count and
-cell's lift), brought up one after another; all of them spin in one MultiThreadedExecutor, each given its command-line
-arguments as the launcher builds them (ros_args).
+cell's lift), brought up one after another; all of them spin in one MultiThreadedExecutor,
+each given its command-line arguments as the launcher builds them (ros_args).
 
     python -m bench.perf_shelves --ports-file run/ports.json --shelves '[["", 1, 5], ["powder_2/", 1, 5]]' --state-dir run/state
 """
