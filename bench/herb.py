@@ -14,7 +14,17 @@ simulation's own expected grams at the scanned point (`OracleWidth`), so only th
 which pieces the jaws keep is left. What the oracle cannot reach at a given number of grasps, no
 width model of what the cell observes can reach on this simulation. Beside ours' grasps the same
 truth is noted (`TruthProbe`, read only), splitting the first grasp's scatter into the state of
-the drawer at the grasp point that ours did not predict and the chance draw.
+the drawer at the grasp point that ours did not predict and the chance draw. Two more figures
+say what a width model of what the cell observes can win: ours' error at as many grasps as the
+refinement makes (interpolated on ours' sweep), and how much that state at one grasp tells of it
+at the next grasp in the same drawer (a correlation; near zero means no history learns it).
+
+Tried for ours' width model and not kept (dispensing seeds 201-206, not the benchmark's; grasps
+per packet at +-0.6 g, against 1.99 as it is): a Gaussian-process correction over the grasp
+points (length 25-60 mm) 1.91-2.10; a looser prior or faster forgetting 1.96-2.18; calibration
+grasps at 15-30 mm and a curve through the origin (the quadratic, fitted at 40-115 mm, expects
+0.6-1.0 g too much of a top-up under 30 mm) 1.91-1.96; the model carried over three earlier
+orders 2.06 (0.36 g against 0.42 g). Each moved the grasps by no more than the seeds' scatter.
 
 Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
 calibration's models, so the runs share both cores and the figures are those of a serial run.
@@ -24,6 +34,7 @@ calibration's models, so the runs share both cores and the figures are those of 
 import argparse
 import copy
 import functools
+import math
 import time
 from dataclasses import replace
 
@@ -169,7 +180,9 @@ def _dispense_all(experiments, herbs, seeds, packets, configs: dict) -> dict:
         times = [r["exec_time_s"] for r in done]
         # A packet's first grasp, made for the whole dose (nothing carried onto the pan before it).
         first = {h: [n for r in done for n in r["noted"].get(h, []) if n[0] == dose[h]] for h in herbs}
-        out[name] = {"err": err, "cycles": cycles, "times": times, "first": first,
+        # Every grasp in the order it was made, one list per drawer opening (run and herb).
+        sequences = [r["noted"][h] for r in done for h in herbs if r["noted"].get(h)]
+        out[name] = {"err": err, "cycles": cycles, "times": times, "first": first, "sequences": sequences,
                      "avg_error_g": _mean([_mean(err[h]) for h in herbs]),
                      "max_error_g": max(max(err[h]) for h in herbs),
                      "avg_grasps": _mean([_mean(cycles[h]) for h in herbs]),
@@ -240,6 +253,19 @@ def run(smoke: bool = False) -> dict:
                 "at each grasp", ["herb", "grasps", "rms error g", "sim state ours missed g", "chance draw g",
                                   "draw share of variance"], rows)
 
+    # Is that state learnable from the grasps before it? Its share of each grasp (log of the
+    # simulation's expected grams over the grams aimed at), next grasp against last, in a drawer.
+    pairs = []
+    for seq in results["ours"]["sequences"]:
+        state = [math.log(mean / aim) if aim >= 1.0 and mean > 0 else None for aim, _, mean, _ in seq]
+        pairs += [(a, b) for a, b in zip(state, state[1:]) if a is not None and b is not None]
+    if len(pairs) > 2:
+        corr = float(np.corrcoef(np.array(pairs).T)[0, 1])
+        figures["ours.state_g.next_grasp_correlation"] = round(corr, 3)
+        figures["ours.state_g.next_grasp_pairs"] = len(pairs)
+        print(f"\nThe state ours missed, one grasp against the next in the same drawer: correlation {corr:.2f} "
+              f"over {len(pairs)} pairs (what the cell learns from a grasp says that much about the next).")
+
     # Error against grasps: each side's threshold sweep, the bound's beside them.
     curve_rows = []
     fit = {}
@@ -258,12 +284,19 @@ def run(smoke: bool = False) -> dict:
                                round(r["avg_error_g"], 3), round(worst_herb, 3), round(r["avg_grasps"], 3),
                                mmss(r["exec_time_s"])])
         fit[side] = points
+    # Ours' error where its sweep makes as many grasps as the paper's refinement at its own +-2 g.
+    budget = figures["paper_refinement.avg_grasps"]
+    curve = sorted((p[2], p[1]) for p in fit["ours"])
+    if len(curve) > 1 and curve[0][0] <= budget <= curve[-1][0]:
+        at = float(np.interp(budget, *zip(*curve)))
+        figures["ours.error_at_paper_grasps_g"] = round(at, 3)
+        curve_rows.append([f"ours at the refinement's {budget:.3f} grasps (interpolated)", "", round(at, 3), "",
+                           round(budget, 3), ""])
     print_table("Error versus grasps (threshold sweep; the oracles read simulation truth: bounds, not algorithms)",
                 ["side", "threshold g", "avg error g", "worst herb g", "avg grasps", "sim time"], curve_rows)
     # The target (every herb <= 0.5 g within the paper's grasps) is reachable on this simulation
     # only if the oracle reaches it, and by a model of what the cell observes only as far as the
     # state ours missed above is observable.
-    budget = figures["paper_refinement.avg_grasps"]
     reach = [p for p in fit["oracle"] if p[4] <= TARGET_OURS_ERROR_G and p[2] <= budget]
     figures["oracle.pass.target_reachable"] = int(bool(reach))
     print("oracle (simulation truth, a bound): " + (
