@@ -15,6 +15,10 @@ Every dose of ours more than MAX_G off is listed with what the simulation's trut
 how much landed after the controller's last motor step and after it declared the dose done, and
 the largest clump that landed from a second before the fine feed stopped. Beside the max the
 table prints, per powder, the floor that clumps put under it (clump_floor).
+
+The goals (issue #4) are held per powder as well as pooled, since the pooled rate can pass on
+one free-flowing powder alone: per powder mean and max |error|, and a discharge rate of at least
+twice what the paper's algorithm reaches on that powder in the same run (ours.<powder>.*.pass).
 """
 import argparse
 import math
@@ -31,6 +35,7 @@ from sim_hardware.powder_cell import PowderCell
 TARGETS_G = (3.0, 5.0, 10.0, 15.0, 18.0, 21.0)  # powder paper §3.1
 PAPER = {"mean_abs_error_g": 0.17, "discharge_g_per_s": 0.22}  # §3.1 and Table 7
 GOALS = {"mean_abs_error_g": 0.05, "max_abs_error_g": 0.10, "discharge_g_per_s": 0.44}
+SPEEDUP_GOAL = 2.0  # issue #4: at least twice the paper's effective discharge rate, per powder too
 MAX_G = GOALS["max_abs_error_g"]
 ALGORITHMS = ("paper_algorithm", "ours")
 
@@ -207,6 +212,20 @@ def run(smoke: bool, seeds=(11,)) -> dict:
         figures[f"ours.{key}.pass"] = bool(ours >= goal if key == "discharge_g_per_s" else ours <= goal)
     figures["ours.discharge_speedup_vs_paper_algorithm"] = (results["ours"]["discharge_g_per_s"]
                                                             / results["paper_algorithm"]["discharge_g_per_s"])
+    # The pooled figures can pass on one easy powder alone, so each powder is held to the goals
+    # too; its speed goal is SPEEDUP_GOAL x the paper's algorithm on that powder in this run.
+    for powder in powders:
+        paper_g_per_s = figures[f"paper_algorithm.{powder}.discharge_g_per_s"]
+        speed_goal = SPEEDUP_GOAL * paper_g_per_s
+        ours_g_per_s = figures[f"ours.{powder}.discharge_g_per_s"]
+        figures[f"ours.{powder}.speedup_vs_paper_algorithm"] = ours_g_per_s / paper_g_per_s
+        figures[f"ours.{powder}.discharge_g_per_s.goal"] = speed_goal
+        figures[f"ours.{powder}.discharge_g_per_s.pass"] = bool(ours_g_per_s >= speed_goal)
+        for key in ("mean_abs_error_g", "max_abs_error_g"):
+            figures[f"ours.{powder}.{key}.goal"] = GOALS[key]
+            figures[f"ours.{powder}.{key}.pass"] = bool(figures[f"ours.{powder}.{key}"] <= GOALS[key])
+        figures[f"ours.{powder}.pass"] = all(figures[f"ours.{powder}.{key}.pass"] for key in GOALS)
+    figures["ours.every_powder.pass"] = all(figures[f"ours.{powder}.pass"] for powder in powders)
     figures["sim_s"] = sim_s
     figures["wall_s"] = time.perf_counter() - wall0
     return figures
@@ -231,6 +250,17 @@ def _table(figures: dict) -> None:
             for p in powders]
     print_table("Per powder", ["powder", "paper alg |err|", "ours |err|", "ours max", "paper alg g/s", "ours g/s",
                                f"ours > {MAX_G:g} g", f"end clump > {MAX_G:g} g", "clump floor per dose"], rows)
+
+    def verdict(p, key):
+        return "pass" if figures[f"ours.{p}.{key}.pass"] else "FAIL"
+    rows = [[p, figures[f"ours.{p}.mean_abs_error_g"], verdict(p, "mean_abs_error_g"),
+             figures[f"ours.{p}.max_abs_error_g"], verdict(p, "max_abs_error_g"),
+             figures[f"ours.{p}.discharge_g_per_s"], figures[f"ours.{p}.discharge_g_per_s.goal"],
+             f"{figures[f'ours.{p}.speedup_vs_paper_algorithm']:.2f}x", verdict(p, "discharge_g_per_s")]
+            for p in powders]
+    print_table(f"Goals per powder (mean <= {GOALS['mean_abs_error_g']:g} g, max <= {MAX_G:g} g, "
+                f"g/s >= {SPEEDUP_GOAL:g}x the paper's algorithm on the same powder)",
+                ["powder", "ours |err|", "", "ours max", "", "ours g/s", "goal g/s", "vs paper alg", ""], rows)
     over = [figures[k] for k in sorted((k for k in figures if k.startswith("ours.over_max.")),
                                        key=lambda k: int(k.rsplit(".", 1)[1]))]
     if over:

@@ -27,7 +27,12 @@ HEADLINES = [
     ("sim_calibration", "herb.refinement.exec_time_s", "refinement exec time sim s (paper 1081)"),
     ("powder", "ours.mean_abs_error_g", "ours powder mean |error| g (target <= 0.05)"),
     ("powder", "ours.max_abs_error_g", "ours powder max |error| g (target <= 0.10)"),
-    ("powder", "ours.discharge_g_per_s", "ours discharge g/s (target >= 0.44)"),
+    ("powder", "ours.discharge_g_per_s", "ours discharge g/s, powders pooled (target >= 0.44)"),
+    # Pooled figures can pass on one easy powder; the goals hold per powder too.
+    ("powder", "ours.reference.speedup_vs_paper_algorithm", "ours / paper alg. g/s, reference powder (target >= 2)"),
+    ("powder", "ours.granule.speedup_vs_paper_algorithm", "ours / paper alg. g/s, granule (target >= 2)"),
+    ("powder", "ours.fine_extract.speedup_vs_paper_algorithm", "ours / paper alg. g/s, fine_extract (target >= 2)"),
+    ("powder", "ours.every_powder.pass", "ours meets mean, max and speed on every powder"),
     ("herb", "ours.avg_error_g", "ours herb avg error g (target <= 0.5)"),
     ("herb", "ours.avg_grasps", "ours herb avg grasps"),
     ("herb", "ours.exec_time_s", "ours herb order sim s (target <= 567)"),
