@@ -14,7 +14,8 @@ run (powder k uses seed + k) and the totals pool all of them; per seed figures a
 Every dose of ours more than MAX_G off is listed with what the simulation's truth says about it:
 how much landed after the controller's last motor step and after it declared the dose done, and
 the largest clump that landed from a second before the fine feed stopped. Beside the max the
-table prints, per powder, the floor that clumps put under it (clump_floor).
+table prints, per powder, the floor that clumps put under it (clump_floor), and beside the rate
+the most any controller could discharge per second on that powder (rate_bound).
 
 The goals (issue #4) are held per powder as well as pooled, since the pooled rate can pass on
 one free-flowing powder alone: per powder mean and max |error|, and a discharge rate of at least
@@ -29,7 +30,7 @@ import numpy as np
 from bench.common import parallel_map, print_table, write_results
 from dispense_common.device import SimBackend
 from shelf_weigher_node.discharge import InflightLearner
-from sim_hardware.powder import POWDERS
+from sim_hardware.powder import GEOMETRY, POWDERS
 from sim_hardware.powder_cell import PowderCell
 
 TARGETS_G = (3.0, 5.0, 10.0, 15.0, 18.0, 21.0)  # powder paper §3.1
@@ -60,6 +61,39 @@ def clump_floor(powder: str, doses: int) -> dict:
     p_dose = p_break * math.exp(-3.0 * MAX_G / p.clump_g)
     return {"clump_mean_g": p.clump_g, "p_clump_over_max": math.exp(-MAX_G / p.clump_g),
             "p_break_per_max_g": p_break, "p_dose_floor": p_dose, "p_run_floor": 1.0 - (1.0 - p_dose) ** doses}
+
+
+def rate_bound(powder: str, targets=TARGETS_G, gate_s: float = 0.6) -> dict:
+    """The most any controller can discharge per second on this powder, from the sim's stated
+    constants (sim_hardware.powder), as Table 7 averages it over the targets.
+
+    The element turns at the step rate that releases the most grams per second (the motor's
+    limit, pockets filling less at speed included) from the dose's start, where coupling has
+    loosened the bed, and stops on exactly the target's last gram; that gram lands pipe_s +
+    fall_s later, and a reading must then be seen stable for one gate window (CoarseFine's
+    0.6 s). oracle_g_per_s is that; one_cut_g_per_s is a coarse/fine controller whose single cut
+    is exact and whose fine feed adds nothing, but which must watch the coarse stream land
+    before its stop and the pipe's slide after it (twice the transit instead of one gate)."""
+    p, g = POWDERS[powder], GEOMETRY
+    pocket_g = g.element_area_mm2 / 1000.0 * g.swept_mm_per_tooth * p.bulk_density_g_cm3
+    hz = max(np.linspace(10.0, g.max_step_hz, 80), key=lambda f: f * g.fill(p, f))
+    teeth_per_s = hz / g.steps_per_tooth
+    fresh = pocket_g * g.fill(p, hz) * teeth_per_s
+    tau = p.slowdown_teeth / teeth_per_s
+
+    def released(t):  # grams released in t s of turning (the slow-down of GallipotBase._draw_tooth)
+        return fresh * (p.slowdown_floor * t + (1.0 - p.slowdown_floor) * tau * (1.0 - math.exp(-t / tau)))
+
+    def time_to(m):
+        lo, hi = 0.0, 1000.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if released(mid) < m else (lo, mid)
+        return hi
+    transit = p.pipe_s + g.fall_s
+    return {"step_hz": float(hz),
+            "oracle_g_per_s": float(np.mean([m / (time_to(m) + transit + gate_s) for m in targets])),
+            "one_cut_g_per_s": float(np.mean([m / (time_to(m) + 2.0 * transit) for m in targets]))}
 
 
 class DoseRig:
@@ -224,6 +258,8 @@ def run(smoke: bool, seeds=(11,)) -> dict:
         for key in ("mean_abs_error_g", "max_abs_error_g"):
             figures[f"ours.{powder}.{key}.goal"] = GOALS[key]
             figures[f"ours.{powder}.{key}.pass"] = bool(figures[f"ours.{powder}.{key}"] <= GOALS[key])
+        for key, value in rate_bound(powder, targets).items():
+            figures[f"ours.{powder}.discharge_g_per_s.bound.{key}"] = value
         figures[f"ours.{powder}.pass"] = all(figures[f"ours.{powder}.{key}.pass"] for key in GOALS)
     figures["ours.every_powder.pass"] = all(figures[f"ours.{powder}.pass"] for powder in powders)
     figures["sim_s"] = sim_s
@@ -256,11 +292,21 @@ def _table(figures: dict) -> None:
     rows = [[p, figures[f"ours.{p}.mean_abs_error_g"], verdict(p, "mean_abs_error_g"),
              figures[f"ours.{p}.max_abs_error_g"], verdict(p, "max_abs_error_g"),
              figures[f"ours.{p}.discharge_g_per_s"], figures[f"ours.{p}.discharge_g_per_s.goal"],
-             f"{figures[f'ours.{p}.speedup_vs_paper_algorithm']:.2f}x", verdict(p, "discharge_g_per_s")]
+             f"{figures[f'ours.{p}.speedup_vs_paper_algorithm']:.2f}x", verdict(p, "discharge_g_per_s"),
+             figures[f"ours.{p}.discharge_g_per_s.bound.one_cut_g_per_s"],
+             figures[f"ours.{p}.discharge_g_per_s.bound.oracle_g_per_s"]]
             for p in powders]
     print_table(f"Goals per powder (mean <= {GOALS['mean_abs_error_g']:g} g, max <= {MAX_G:g} g, "
                 f"g/s >= {SPEEDUP_GOAL:g}x the paper's algorithm on the same powder)",
-                ["powder", "ours |err|", "", "ours max", "", "ours g/s", "goal g/s", "vs paper alg", ""], rows)
+                ["powder", "ours |err|", "", "ours max", "", "ours g/s", "goal g/s", "vs paper alg", "",
+                 "bound: one exact cut", "bound: oracle"], rows)
+    for p in powders:
+        goal = figures[f"ours.{p}.discharge_g_per_s.goal"]
+        oracle = figures[f"ours.{p}.discharge_g_per_s.bound.oracle_g_per_s"]
+        if goal > oracle:
+            print(f"\n{p}: the speed goal {goal:.3f} g/s is above what any controller can reach on it, "
+                  f"{oracle:.3f} g/s (full speed from the start, an exact stop, the last gram's transit and one "
+                  f"gate window; see rate_bound).")
     over = [figures[k] for k in sorted((k for k in figures if k.startswith("ours.over_max.")),
                                        key=lambda k: int(k.rsplit(".", 1)[1]))]
     if over:
