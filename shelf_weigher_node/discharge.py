@@ -224,10 +224,17 @@ class CoarseFine:
 
     def _coarse_in_flight(self, t: float) -> float:
         """Grams the coarse stream still has on its way: its landing rate times lead_s, once it
-        has been landing for a whole window; before that, all released so far at the fresh rate."""
+        has been landing for a whole window; before that, all released so far at the fresh rate
+        that has not yet landed."""
         running = t - self._t_coarse
         if running < self.lead_s + self._coarse.window_s:
-            return self._release_g_per_s * min(running, self.lead_s)
+            # Released so far at the prior rate, less what has landed of it: once the stream lands
+            # a blind run need not count all of the last lead_s as still on its way. (After a
+            # resume the first landings are the fine feed's, at most fine rate x lead_s, about
+            # 0.08 g on the reference powder: inside the fine_g margin.)
+            landed = max(self._recent.median() - self._coarse_from_g, 0.0)
+            return min(self._release_g_per_s * min(running, self.lead_s),
+                       max(self._release_g_per_s * running - landed, 0.0))
         rate = self._coarse.fit()[1]
         self._release_g_per_s = max(rate, 0.0)  # the best guess should the coarse feed resume
         return self._release_g_per_s * self.lead_s

@@ -114,6 +114,24 @@ def test_a_resumed_coarse_run_is_bounded_by_the_first_runs_landed_rate():
     assert c.fresh_seen_g_per_s == pytest.approx(1.0 / cut, rel=1e-6)
 
 
+def test_a_blind_first_run_counts_what_has_landed_as_no_longer_in_flight():
+    # Synthetic readings: a 1 g/s prior, lead 1 s; by 1.5 s of running 1.0 g has landed, more
+    # than the prior's 0.5 g, so less than the prior's whole lead (1.0 g) is still on its way.
+    c = CoarseFine(10.0, lead_s=1.0, fresh_g_per_s=1.0)
+    t = 0.0
+    while t < 1.5 - 1e-9:
+        t += PERIOD
+        c.update(t, 0.0 if t < 1.0 else 2.0 * (t - 1.0))
+    assert c.phase == "coarse"
+    assert c._coarse_in_flight(t) == pytest.approx(1.5 - c._recent.median(), abs=1e-9)
+    assert 0.5 < c._coarse_in_flight(t) < 1.0
+    # Before anything lands, all released so far is on its way.
+    early = CoarseFine(10.0, lead_s=1.0, fresh_g_per_s=1.0)
+    for k in range(1, 41):
+        early.update(k * PERIOD, 0.0)
+    assert early._coarse_in_flight(40 * PERIOD) == pytest.approx(40 * PERIOD)
+
+
 def test_a_first_run_that_reached_its_measured_rate_does_not_report_a_fresh_rate():
     c = CoarseFine(20.0, lead_s=1.0, fresh_g_per_s=1.5)
     dose(c, seed=3)
