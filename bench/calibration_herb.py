@@ -7,17 +7,16 @@ packet, average grasps, and the execution time in simulated device seconds.
 
     python -m bench.calibration_herb [--smoke]
 
-Where the simulation stays off the paper, and why (measured; the simulation was left as it is):
-Table 3's interpolation R² (0.75) sits far below refinement's (0.94) only if the database
-grasps scatter more (about 2 g) than the later ones (about 0.8 g); with one scatter for both, a
-Monte Carlo over the paper's own methods gives 0.82 / 0.88 / 0.91 at 1 g and 0.56 / 0.74 / 0.78
-at 1.5 g (interpolation / least squares / refinement), so any mechanism acting on every grasp
-alike trades one against the other. Frame shake (§3.2) as tip-height noise, a looser bed where
-pieces are put back, and digging to the bed height round the aim point rather than under the
-whole claw were each tried: the last brings Table 4's grasps and times near the paper's
-(interpolation 1.56 grasps, 18:48) but lowers refinement's R² to 0.89 and reverses least
-squares against refinement, so none was kept. Over eight seeds the lowest method per herb
-matches the paper's in 23 of 36 cases; two seeds, as here, are too few to judge it per herb.
+Table 3's order (measured over seeds 1-8, two of which the benchmark runs): the paper's line
+(eq. 2), fitted to a database that spans 6-29 g at 40-115 mm, misses a curved grams-width curve at
+both ends of 5-15 g, while interpolation follows the curve between its points. With the jaws'
+arc filled 30 % by the five herbs other than wolfberry (sim_hardware/herbs.py, arc_fill) least squares fell below
+interpolation, 0.82 against 0.87 (interpolation lowest on 1 herb of 6); with the arc filled by
+the round wolfberries alone, the other herbs' pieces bridging it, the means are 0.71 / 0.87 /
+0.93 against the paper's 0.75 / 0.86 / 0.94 and interpolation is lowest on 4 or 5 herbs of 6.
+Interpolation's mean is pulled down by single runs whose database is not monotone (a wider grasp
+that took less): between such points eq. 1 asks for absurd widths, as the paper's Fig. 11(b)
+shows its results scattered with "no fixed trend".
 
 Table 4 against Table 3: the paper's own figures need more scatter when dispensing than when
 calibrating (refinement's R² of 0.94 is about 0.8 g at 5-15 g, under which +-2 g would take about
@@ -26,7 +25,9 @@ a drawer as filled and handled, whose packing varies from place to place (sim_ha
 PACKING_SIGMA): the grams of a fixed-depth grasp follow it, and the densest-ROI scan (§2.4) leans
 towards the tighter-packed places. Raked drawers are evenly packed and the packing field draws from
 a generator of its own, so Table 3 is unchanged to the last digit; Table 4 went from 1.16 / 1.21 /
-1.19 grasps and 979 / 1011 / 990 s to 1.46 / 1.42 / 1.38 grasps and 1098 / 1086 / 1063 s. Tip
+1.19 grasps and 979 / 1011 / 990 s to 1.46 / 1.42 / 1.38 grasps and 1098 / 1086 / 1063 s (with the
+arc as it is now, 1.52 / 1.42 / 1.40 grasps and 1136 / 1078 / 1066 s, against the paper's 1.57 /
+1.53 / 1.30 and 1238 / 1211 / 1081 s). Tip
 depth scattered by the share of pushed-aside pieces under the claw (§3.2, "affected the depth of
 retrieval") was tried first: at a plausible size it moved the grasps by less than the seed noise.
 """
