@@ -4,7 +4,7 @@ scored on the true grams that reached each packet (simulation ground truth, not 
 Both start from the same grasp-volume experiment (herb paper §3.1) on the same simulated cell and
 dispense on identically seeded cells. The paper: refinement equation, Fig. 5 loop at +-2 g,
 point-to-point moves. Ours: the adaptive width model (vision covariates, updated every grasp),
-the Fig. 5 decisions at +-0.6 g with futile top-ups skipped, blended moves, settling and pouring
+the Fig. 5 decisions at +-0.8 g with futile top-ups skipped, blended moves, settling and pouring
 overlapped with the arm (see claw_cell_node/retrieval.py), the next grasp's image taken on the way out
 of the drawer so the vision computes while the claw places (bench/calibration_herb.py). A threshold sweep gives each side's
 error-versus-grasps curve; a fit of execution time against grasps gives the time budget.
@@ -19,12 +19,14 @@ say what a width model of what the cell observes can win: ours' error at as many
 refinement makes (interpolated on ours' sweep), and how much that state at one grasp tells of it
 at the next grasp in the same drawer (a correlation; near zero means no history learns it).
 
-Tried for ours' width model and not kept (dispensing seeds 201-206, not the benchmark's; grasps
-per packet at +-0.6 g, against 1.99 as it is): a Gaussian-process correction over the grasp
-points (length 25-60 mm) 1.91-2.10; a looser prior or faster forgetting 1.96-2.18; calibration
-grasps at 15-30 mm and a curve through the origin (the quadratic, fitted at 40-115 mm, expects
-0.6-1.0 g too much of a top-up under 30 mm) 1.91-1.96; the model carried over three earlier
-orders 2.06 (0.36 g against 0.42 g). Each moved the grasps by no more than the seeds' scatter.
+Ours' width model has no constant term (claw_cell_node/calibration.py): with one, fitted at the
+40-115 mm of §3.1, it expected 0.6-1.0 g too much of a top-up under 30 mm, and light packets were
+poured as futile. Without it, on dispensing seeds apart from the benchmark's (201-206), the worst
+herb's average error went from 0.62 to 0.37-0.55 g at +-0.6-1.0 g. Tried and not kept (same
+seeds, grasps per packet at +-0.6 g against 1.99 then): a Gaussian-process correction over the
+grasp points (length 25-60 mm) 1.91-2.10; a looser prior or faster forgetting 1.96-2.18;
+calibration grasps at 15-30 mm 1.91-1.96; the model carried over three earlier orders 2.06
+(0.36 g against 0.42 g). Each moved the grasps by no more than the seeds' scatter.
 
 Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
 calibration's models, so the runs share both cores and the figures are those of a serial run.
@@ -51,7 +53,7 @@ PHARMACIST_ERROR_G = (0.91, 0.91, 0.4, 0.93, 0.44, 0.98)  # herb paper Table 4, 
 PHARMACIST_TIME_S = 9 * 60 + 27  # herb paper Table 4
 TARGET_OURS_ERROR_G = 0.5  # project target: average error per herb
 PAPER_SWEEP_G = (0.5, 1.0, 1.5, 2.0)
-OURS_SWEEP_G = (0.4, 0.6, 1.0, 1.5, 2.0)
+OURS_SWEEP_G = (0.4, 0.6, 0.8, 1.0, 1.5, 2.0)
 ORACLE_SWEEP_G = (0.6, 1.0, 1.5)
 
 SIDES = {

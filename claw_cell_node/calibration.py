@@ -203,11 +203,17 @@ class IterativeRefinement(LeastSquares):
 
 class AdaptiveWidth(WidthModel):
     """Ours: grams = theta . phi(w, fill, bed) with
-    phi = [1, w, w^2, w (fill - fill0), w (bed - bed0)], a Gaussian prior on theta from the
+    phi = [w, w^2, w (fill - fill0), w (bed - bed0)], a Gaussian prior on theta from the
     calibration grasps, and recursive least squares with forgetting `lam` after every grasp.
-    `width_for` inverts the predicted (monotone over the claw range) curve numerically."""
+    `width_for` inverts the predicted (monotone over the claw range) curve numerically.
+
+    No constant term: a closed claw grasps nothing. The §3.1 grasps are all at 40-115 mm, and a
+    free constant fitted there extrapolated to the 10-30 mm of a top-up expected 0.6-1.0 g more
+    than the simulated drawers gave, so top-ups fell short and light packets were poured as
+    "futile" (bench/herb.py)."""
 
     method = "ours"
+    FEATURES = 4
 
     def __init__(self, lam: float = 0.95, noise_g: float = 1.0, prior_scale: float = 10.0):
         super().__init__()
@@ -216,8 +222,8 @@ class AdaptiveWidth(WidthModel):
         self.lam = lam
         self.noise_g = noise_g  # assumption: the scatter of one grasp, about 1 g at 5-15 g (§3.1, Table 3)
         self.prior_scale = prior_scale  # assumption: a weak ridge prior, in (g per scaled feature)^2
-        self.theta = np.zeros(5)
-        self.P = np.eye(5) * prior_scale
+        self.theta = np.zeros(self.FEATURES)
+        self.P = np.eye(self.FEATURES) * prior_scale
         self.fill0 = 1.0
         self.bed0 = 20.0
 
@@ -228,7 +234,7 @@ class AdaptiveWidth(WidthModel):
         dfill = (fill - self.fill0) if fill is not None else 0.0
         dbed = (bed - self.bed0) if bed is not None else 0.0
         w = np.asarray(width, float) / 100.0  # scaled so the normal equations stay well conditioned
-        return np.stack(np.broadcast_arrays(np.ones_like(w), w, w * w, w * dfill, w * dbed / 10.0), axis=-1)
+        return np.stack(np.broadcast_arrays(w, w * w, w * dfill, w * dbed / 10.0), axis=-1)
 
     @staticmethod
     def _features(s: GraspSample) -> dict:
@@ -243,7 +249,7 @@ class AdaptiveWidth(WidthModel):
         y = np.array([s.grams for s in samples], float)
         # Ridge prior: shrinks the terms the calibration grasps cannot pin down (e.g. the bed
         # coefficient when the calibration drawer was level).
-        A = X.T @ X / self.noise_g ** 2 + np.eye(5) / self.prior_scale
+        A = X.T @ X / self.noise_g ** 2 + np.eye(self.FEATURES) / self.prior_scale
         self.P = np.linalg.inv(A)
         self.theta = self.P @ (X.T @ y) / self.noise_g ** 2
         return self
@@ -276,6 +282,9 @@ def model_from_dict(d: dict) -> WidthModel:
     if cls is AdaptiveWidth:
         m = AdaptiveWidth(d["lam"], d["noise_g"], d["prior_scale"])
         m.theta, m.P = np.array(d["theta"], float), np.array(d["P"], float)
+        if m.theta.shape != (cls.FEATURES,):
+            raise ValueError(f"an 'ours' calibration with {m.theta.size} terms, this model has {cls.FEATURES}: "
+                             "an older model's; run the claw calibration again")
         m.fill0, m.bed0 = d["fill0"], d["bed0"]
     elif cls is LinearInterpolation:
         m = LinearInterpolation()

@@ -135,7 +135,11 @@ class ClawCellNode(DeviceNode):
         if params is None:
             raise DeviceError(errors.BAD_ARGUMENT, f"no claw calibration of {code} for method {method}; run the "
                                                    "grasp-volume experiment (dispense calibrate) first")
-        self.models[code] = calibration.model_from_dict(params)
+        try:
+            self.models[code] = calibration.model_from_dict(params)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DeviceError(errors.BAD_ARGUMENT, f"claw calibration of {code} for method {method} "
+                                                   f"unusable: {exc}") from exc
         return self.models[code]
 
     def _store_model(self, code: str) -> None:

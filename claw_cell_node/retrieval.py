@@ -9,7 +9,7 @@ from the drawer or from the pan.
 
 `PAPER` is the loop as the paper runs it (+-2 g). `OURS` keeps the same decisions and the same
 claw mechanism but (a) updates the width model after every grasp from the pan readings, (b)
-accepts at +-0.6 g, and pours a light packet rather than grasp when even the narrowest opening
+accepts at +-0.8 g, and pours a light packet rather than grasp when even the narrowest opening
 is expected to overshoot by more than the packet is short, (c) lets the pan settle while the arm
 travels back over the drawer (`weigh(park_over=...)`), and (d) pours while the arm fetches the
 next portion (`pour(wait=False)`). (c) and (d) only overlap the pan with the arm: the claw still
@@ -60,7 +60,10 @@ class Strategy:
 
 
 PAPER = Strategy()
-OURS = Strategy(threshold_g=0.6, learn=True, overlap=True, skip_futile=True)
+# +-0.8 g: the threshold at which ours kept every herb's average error under 0.5 g with the
+# fewest grasps on dispensing seeds apart from the benchmark's (201-206: 0.7 / 0.8 / 1.0 g gave
+# 0.39 / 0.42 / 0.55 g worst herb at 1.91 / 1.82 / 1.58 grasps per packet).
+OURS = Strategy(threshold_g=0.8, learn=True, overlap=True, skip_futile=True)
 
 
 @dataclass

@@ -136,3 +136,20 @@ def test_width_on_curve_inverts_the_rising_part_and_clamps():
     assert cal.width_on_curve(widths, curve, 2.0) == pytest.approx(15.0)
     assert cal.width_on_curve(widths, curve, 4.0) == pytest.approx(35.0)
     assert cal.width_on_curve(widths, curve, 0.5) == 10.0 and cal.width_on_curve(widths, curve, 9.0) == 40.0
+
+
+def test_ours_expects_little_of_a_narrow_top_up_fitted_on_wide_grasps_only():
+    # The §3.1 grasps are all 40-115 mm; a top-up is made at 10-30 mm, where a closed claw's zero
+    # is the only thing the model knows. The drawer's curve here: 0.18 g/mm, slightly convex.
+    def grams(w):
+        return 0.18 * w + 0.0004 * w * w
+    ours = cal.AdaptiveWidth().fit([GraspSample(w, grams(w)) for w in cal.PAPER_WIDTHS_MM for _ in range(5)])
+    for w in (10.0, 20.0, 30.0):
+        assert ours.predict(w) == pytest.approx(grams(w), abs=0.3)
+
+
+def test_an_ours_calibration_of_another_form_is_refused_by_name():
+    stored = cal.AdaptiveWidth().fit([GraspSample(w, w / 6) for w in (40, 60, 80, 100)]).to_dict()
+    stored["theta"] = stored["theta"] + [0.0]
+    with pytest.raises(ValueError, match="5 terms.*calibration again"):
+        cal.model_from_dict(stored)

@@ -121,8 +121,8 @@ def test_failed_grasp_counts_and_retries(grasp_error):
 
 
 def test_ours_skips_a_top_up_smaller_than_the_narrowest_grasp():
-    ours = cal.AdaptiveWidth().fit([cal.GraspSample(w, 1.0 + w / 10) for w in (10, 40, 70, 100)])
-    cell = ScriptedCell([8.3])  # 0.7 g short, the narrowest grasp gives about 2 g
+    ours = cal.AdaptiveWidth().fit([cal.GraspSample(w, w / 4) for w in range(10, 110, 10)])
+    cell = ScriptedCell([8.1])  # 0.9 g short, the narrowest grasp gives about 2 g
     out = dispense_herb(cell, "d0", 9.0, [0], ours, OURS)
     assert out.packets[0].grasps == 1 and not out.packets[0].within
     assert len(out.samples) == 1 and ours.history  # ours learnt from the grasp
