@@ -34,11 +34,15 @@ retrieval") was tried first: at a plausible size it moved the grasps by less tha
 import argparse
 import copy
 import functools
+import hashlib
+import pathlib
+import pickle
 import time
 
+import cv2
 import numpy as np
 
-from bench.common import parallel_map, print_table, write_results
+from bench.common import RESULTS, parallel_map, print_table, write_results
 from claw_cell_node import calibration as cal
 from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, Motion
 from claw_cell_node.retrieval import PAPER, Scan, Strategy, dispense_herb
@@ -334,12 +338,40 @@ def mmss(seconds: float) -> str:
     return f"{int(seconds // 60)} min {seconds % 60:02.0f} s"
 
 
+# The experiment is seeded and gives the same result however its runs are spread over the cores,
+# so the herb benchmark takes what this one computed when none of the code it runs has changed
+# since: the key hashes every source file of the packages the experiment goes through.
+CACHE = RESULTS / "cache"
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CACHED_SOURCES = ("bench", "claw_cell_node", "dispense_common", "sim_hardware", "vision_node")
+
+
+def _code_key(smoke: bool) -> str:
+    h = hashlib.sha256(f"smoke={smoke} numpy={np.__version__} opencv={cv2.__version__}".encode())
+    for package in CACHED_SOURCES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            h.update(path.relative_to(ROOT).as_posix().encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:20]
+
+
 def calibrate(smoke: bool) -> tuple[list[dict], tuple[str, ...]]:
     """The §3.1 experiment for the benchmark's herbs and seeds: (experiments, herbs)."""
+    path = CACHE / f"calibration_herb-{_code_key(smoke)}.pkl"
+    if path.exists():
+        print(f"calibration: the §3.1 experiment as an earlier run of the same code computed it ({path.name})")
+        return pickle.loads(path.read_bytes())
     herbs = ("barbary_wolfberry",) if smoke else tuple(k for k, _, _ in YI_GUAN_JIAN)
     seeds = (1,) if smoke else (1, 2)
     iterations = 1 if smoke else cal.PAPER_ITERATIONS
-    return parallel_map(functools.partial(table3, herbs=herbs, iterations=iterations), seeds), herbs
+    out = parallel_map(functools.partial(table3, herbs=herbs, iterations=iterations), seeds), herbs
+    CACHE.mkdir(parents=True, exist_ok=True)
+    for old in CACHE.glob("calibration_herb-*.pkl"):
+        old.unlink(missing_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(pickle.dumps(out))
+    tmp.replace(path)
+    return out
 
 
 def dispensing_seeds(smoke: bool) -> tuple[int, ...]:

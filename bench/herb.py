@@ -28,7 +28,9 @@ grasp points (length 25-60 mm) 1.91-2.10; a looser prior or faster forgetting 1.
 calibration grasps at 15-30 mm 1.91-1.96; the model carried over three earlier orders 2.06
 (0.36 g against 0.42 g). Each moved the grasps by no more than the seeds' scatter.
 
-Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
+The §3.1 experiment is the calibration benchmark's, taken from its run when none of the code
+it goes through has changed since (bench/calibration_herb.py, calibrate); the wall time then
+leaves it out. Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
 calibration's models, so the runs share both cores and the figures are those of a serial run.
 
     python -m bench.herb [--smoke]
@@ -53,8 +55,8 @@ PHARMACIST_ERROR_G = (0.91, 0.91, 0.4, 0.93, 0.44, 0.98)  # herb paper Table 4, 
 PHARMACIST_TIME_S = 9 * 60 + 27  # herb paper Table 4
 TARGET_OURS_ERROR_G = 0.5  # project target: average error per herb
 PAPER_SWEEP_G = (0.5, 1.0, 1.5, 2.0)
-OURS_SWEEP_G = (0.4, 0.6, 0.8, 1.0, 1.5, 2.0)
-ORACLE_SWEEP_G = (0.6, 1.0, 1.5)
+OURS_SWEEP_G = (0.6, 0.8, 1.0, 1.5, 2.0)
+ORACLE_SWEEP_G = (0.6, 1.0)
 
 SIDES = {
     # name: (model key in the calibration experiment, loop strategy, host motion)
