@@ -7,13 +7,14 @@ packet, average grasps, and the execution time in simulated device seconds.
 
     python -m bench.calibration_herb [--smoke]
 
-Table 3's order (measured over seeds 1-8, two of which the benchmark runs): the paper's line
-(eq. 2), fitted to a database that spans 6-29 g at 40-115 mm, misses a curved grams-width curve at
-both ends of 5-15 g, while interpolation follows the curve between its points. With the jaws'
-arc filled 30 % by the five herbs other than wolfberry (sim_hardware/herbs.py, arc_fill) least squares fell below
-interpolation, 0.82 against 0.87 (interpolation lowest on 1 herb of 6); with the arc filled by
-the round wolfberries alone, the other herbs' pieces bridging it, the means are 0.71 / 0.87 /
-0.93 against the paper's 0.75 / 0.86 / 0.94 and interpolation is lowest on 4 or 5 herbs of 6.
+Table 3's order, measured over seeds 1-8 (the benchmark runs 1 and 2), each herb on a cell of
+its own (table3): the paper's line (eq. 2), fitted to a database that spans 6-29 g at 40-115 mm,
+misses a curved grams-width curve at both ends of 5-15 g, while interpolation follows the curve
+between its points but carries each point's scatter. The means are 0.85 / 0.86 / 0.92
+(interpolation / least squares / refinement) against the paper's 0.75 / 0.86 / 0.94: the order
+holds, but interpolation trails least squares by 0.01 where the paper's trails by 0.11, and it is
+lowest on 3 herbs of 6 (1 to 5 in single seeds; 4 on seeds 1 and 2; the paper's one run: 5).
+The paper's gap lies about 1.5 standard deviations of a seed's gap (0.065) from ours.
 Interpolation's mean is pulled down by single runs whose database is not monotone (a wider grasp
 that took less): between such points eq. 1 asks for absurd widths, as the paper's Fig. 11(b)
 shows its results scattered with "no fixed trend".
@@ -26,8 +27,8 @@ PACKING_SIGMA): the grams of a fixed-depth grasp follow it, and the densest-ROI 
 towards the tighter-packed places. Raked drawers are evenly packed and the packing field draws from
 a generator of its own, so Table 3 is unchanged to the last digit; Table 4 went from 1.16 / 1.21 /
 1.19 grasps and 979 / 1011 / 990 s to 1.46 / 1.42 / 1.38 grasps and 1098 / 1086 / 1063 s (with the
-arc as it is now, 1.52 / 1.42 / 1.40 grasps and 1136 / 1078 / 1066 s, against the paper's 1.57 /
-1.53 / 1.30 and 1238 / 1211 / 1081 s). Tip
+drawers as they are now, 1.56 / 1.32 / 1.34 grasps and 1141 / 1033 / 1045 s, against the paper's
+1.57 / 1.53 / 1.30 and 1238 / 1211 / 1081 s). Tip
 depth scattered by the share of pushed-aside pieces under the claw (§3.2, "affected the depth of
 retrieval") was tried first: at a plausible size it moved the grasps by less than the seed noise.
 """
@@ -276,13 +277,21 @@ def calibration_retrieve(cell: SimClawCell, drawer: str, truths: list):
     return retrieve
 
 
+def herb_seed(seed: int, index: int) -> int:
+    """The seed of herb `index`'s cell in run `seed`, independent of every other herb's."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
 def table3(seed: int, herbs=None, iterations: int = cal.PAPER_ITERATIONS) -> dict:
-    """The grasp-volume experiment for each herb: {herb: experiment dict}."""
-    cell = make_cell(seed)
+    """The grasp-volume experiment for each herb: {herb: experiment dict}. Each herb is done on a
+    freshly filled cell of its own: on a shared cell the draws of one herb's grasps would follow
+    from every grasp made before them, ours' included, so a change to ours would change the
+    paper's methods' figures on the herbs after it."""
     out = {}
-    for key, _, _ in YI_GUAN_JIAN:
+    for index, (key, _, _) in enumerate(YI_GUAN_JIAN):
         if herbs is not None and key not in herbs:
             continue
+        cell = make_cell(herb_seed(seed, index))
         drawer = DRAWERS[key]
         cell.open_drawer(drawer)
         truths: list = []
