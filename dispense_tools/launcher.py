@@ -9,7 +9,7 @@ order on Ctrl-C or SIGTERM.
     python -m dispense_tools.launcher --config config/example_cell.yaml [--rate 30] [--bag runs/x]
 
 Honours ROS_DOMAIN_ID; keeps DDS discovery on localhost unless ROS_AUTOMATIC_DISCOVERY_RANGE
-is set.
+is set, and gives Fast DDS config/fastdds.xml unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
 """
 import argparse
 import contextlib
@@ -25,6 +25,9 @@ import time
 import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# Fast DDS settings for every process of the cell (config/fastdds.xml says why); a file the
+# caller names in the variable wins.
+FASTDDS_PROFILES = ROOT / "config" / "fastdds.xml"
 
 
 class LaunchError(RuntimeError):
@@ -79,6 +82,7 @@ class Launcher:
     def _env(self) -> dict:
         env = dict(os.environ)
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILES))
         env["PYTHONUNBUFFERED"] = "1"
         return env
 

@@ -12,6 +12,8 @@ import sys
 import threading
 import time
 
+from dispense_tools.launcher import FASTDDS_PROFILES
+
 _domains = itertools.count()
 
 
@@ -24,6 +26,7 @@ def graph_env(domain_id: int | None = None) -> dict:
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(fresh_domain_id() if domain_id is None else domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILES))  # as the launcher gives its cell
     env.pop("ROS_STATIC_PEERS", None)
     return env
 
