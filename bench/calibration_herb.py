@@ -14,7 +14,7 @@ between its points but carries each point's scatter. The means are 0.85 / 0.86 /
 (interpolation / least squares / refinement) against the paper's 0.75 / 0.86 / 0.94: the order
 holds, but interpolation trails least squares by 0.01 where the paper's trails by 0.11, and it is
 lowest on 3 herbs of 6 (1 to 5 in single seeds; 4 on seeds 1 and 2; the paper's one run: 5).
-The paper's gap lies about 1.5 standard deviations of a seed's gap (0.065) from ours.
+The paper's gap lies about 1.4 standard deviations of a seed's gap (0.066) from ours.
 Interpolation's mean is pulled down by single runs whose database is not monotone (a wider grasp
 that took less): between such points eq. 1 asks for absurd widths, as the paper's Fig. 11(b)
 shows its results scattered with "no fixed trend".

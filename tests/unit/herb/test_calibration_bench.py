@@ -1,7 +1,7 @@
 """The calibration benchmark's §3.1 experiment: one herb's figures must not follow from another's."""
-from bench.calibration_herb import table3
+from bench.calibration_herb import PAPER_METHODS, table3
 
-METHODS = ("interpolation", "least_squares", "refinement", "ours")
+METHODS = PAPER_METHODS + ("ours",)
 
 
 def _grams(experiment):
@@ -16,4 +16,3 @@ def test_a_herbs_experiment_is_the_same_whatever_ran_before_it():
     after = table3(4, herbs=["dwarf_lilyturf_tuber", "radix_glehniae"], iterations=1)["radix_glehniae"]
     assert _grams(alone) == _grams(after)
     assert [alone[m].r2 for m in METHODS] == [after[m].r2 for m in METHODS]
-
