@@ -44,11 +44,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from bench.calibration_herb import (DRAWERS, OUR_MOTION, PAPER_MOTION, PAPER_TABLE4, _mean, calibrate,
-                                    dispensing_seeds, grasp_point, mmss, table4)
+from bench.calibration_herb import PAPER_TABLE4, _mean, calibrate, dispensing_seeds, mmss, table4
 from bench.common import parallel_map, print_table, write_results
 from claw_cell_node.calibration import W_MAX_MM, W_MIN_MM, WidthModel, width_on_curve
+from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION
 from claw_cell_node.retrieval import OURS, PAPER
+from dispense_tools.sim_claw_cell import DRAWERS, grasp_point
 from sim_hardware.herbs import HERBS, YI_GUAN_JIAN, Drawer
 
 PHARMACIST_ERROR_G = (0.91, 0.91, 0.4, 0.93, 0.44, 0.98)  # herb paper Table 4, manual, average error

@@ -153,8 +153,8 @@ class DriverClawCell:
         """With `scan_ahead`, the claw leaves the drawer by the scan pose and the vision takes the
         next grasp's image there: nothing touches the bed again before that grasp (herbs put back
         discard it), and a grasp for fewer grams takes the middle of the same ROI. The vision
-        service captures and computes in one call, so here the arm waits for it; the simulated
-        bench (bench/calibration_herb.py) lets the compute run while the claw places."""
+        service captures and computes in one call, so here the arm waits for it; the in-process
+        cell (dispense_tools/sim_claw_cell.py) lets the compute run while the claw places."""
         if self.motion.scan_ahead and self._just_grasped is not None:
             drawer, width = self._just_grasped
             self._go_scan(drawer)

@@ -4,8 +4,9 @@ fitted model per herb, keyed by formulary code.
 
     python -m claw_cell_node.make_calibration --seed 1 -o config/claw_calibration.json
 
-On a real cell the same experiment is run on the real drawers (`dispense calibrate`) and the
-fits are stored in the master's database, which the claw cell node prefers to this file.
+The file is the starting point only: the claw cell node prefers the fits in the master's
+database, which its own grasps refine. `dispense calibrate` runs the same experiment and prints
+every method's R²; running it on a real cell's drawers is not built.
 """
 import argparse
 import json
@@ -13,7 +14,7 @@ import pathlib
 
 import yaml
 
-from bench.calibration_herb import table3
+from dispense_tools.sim_claw_cell import table3
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 METHODS = ("interpolation", "least_squares", "refinement", "ours")

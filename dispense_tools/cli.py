@@ -383,7 +383,7 @@ def calibration_records(herb: str, experiment: dict) -> list[dict]:
 
 
 def cmd_calibrate(args) -> int:
-    from bench.calibration_herb import PAPER_METHODS, PAPER_TABLE3, table3
+    from dispense_tools.sim_claw_cell import PAPER_METHODS, PAPER_TABLE3, table3
     from sim_hardware.herbs import YI_GUAN_JIAN
 
     keys = [k for k, _, _ in YI_GUAN_JIAN]

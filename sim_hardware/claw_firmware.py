@@ -11,8 +11,8 @@ Time model. Each move is a trapezoidal profile per axis from the speeds and acce
 `path=seq` (the default) moves one axis after another with a settling dwell after each, as the
 paper's point-to-point controller does; `path=blend` moves all axes of a segment at once and
 dwells once, leaving the drawer vertically before travelling. The speeds are assumptions chosen
-so that the paper's own sequence (bench/calibration_herb.py) takes about 20 s per grasp cycle and
-about 53 s per herb for the drawer and travel (herb paper Table 4, seeds README:
+so that the paper's own sequence (dispense_tools/sim_claw_cell.py) takes about 20 s per grasp
+cycle and about 53 s per herb for the drawer and travel (herb paper Table 4, seeds README:
 time ~ 317 s + 19.6 s x grasps over 30 herb-packets).
 """
 import math

@@ -1,5 +1,5 @@
 """The calibration benchmark's §3.1 experiment: one herb's figures must not follow from another's."""
-from bench.calibration_herb import PAPER_METHODS, table3
+from dispense_tools.sim_claw_cell import PAPER_METHODS, table3
 
 METHODS = PAPER_METHODS + ("ours",)
 
