@@ -89,7 +89,7 @@ class SimHostNode(Node):
                 true_g=float(delivery["true_g"])))
 
     def _capture(self, prefix: str, response):
-        rendered = self.host.call(self.cell.render_stereo, prefix)
+        rendered = self.host.call_held(self.cell.render_stereo, prefix)
         if rendered is None:
             response.success, response.message = False, "no drawer is open"
             return response

@@ -192,7 +192,8 @@ class PtyHost:
     re-pointed to a fresh pty after an injected disconnect. `rate` paces simulated time against
     wall time (1.0 real time, 30 thirty times faster, 0 as fast as possible). `on_tick(sim_time)`
     runs in the host thread after every tick; so do functions passed to `call`, which is the
-    safe way to touch a firmware (inject, truth) while the host runs.
+    safe way to touch a firmware (inject, truth) while the host runs, and to `call_held`, for the
+    simulation's own slow work (rendering a camera frame), during which the clock stands still.
     """
 
     # Unread output beyond this is dropped, as a controller's UART does when nobody reads.
@@ -220,6 +221,8 @@ class PtyHost:
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
         self.lag_s = 0.0  # how far the clock fell behind its pace at worst
+        self.held_s = 0.0  # wall seconds the clock stood still for `call_held`, in all
+        self._held_pending = 0.0  # of which the pacing has not yet been told
         for port in self._ports.values():
             port.link_path.parent.mkdir(parents=True, exist_ok=True)  # "powder_2/shelf_1": a cell's folder
             port.link = DeviceLink(self.firmwares[port.name], lambda data, p=port: self._queue_out(p, data))
@@ -268,10 +271,20 @@ class PtyHost:
 
     def call(self, fn, *args, **kwargs):
         """Run fn in the host thread between ticks and return its result."""
+        return self._call(fn, args, kwargs, held=False)
+
+    def call_held(self, fn, *args, **kwargs):
+        """As `call`, with the simulated clock held while fn runs: the wall time it takes is
+        the simulation's, not the devices'. Without the hold, a 80 ms render at 60 x would cost
+        the cell about 5 simulated seconds that no real camera takes, and a different number of
+        them at every rate."""
+        return self._call(fn, args, kwargs, held=True)
+
+    def _call(self, fn, args, kwargs, held: bool):
         if self._thread is None or threading.current_thread() is self._thread:
             return fn(*args, **kwargs)
         future = concurrent.futures.Future()
-        self._calls.put((fn, args, kwargs, future))
+        self._calls.put((fn, args, kwargs, future, held))
         self._wake()
         return future.result(timeout=10)
 
@@ -318,6 +331,8 @@ class PtyHost:
         pace_start, paced_ticks = time.monotonic(), 0
         while not self._stop.is_set():
             self._run_calls()
+            pace_start += self._held_pending  # the clock resumes where it stood
+            self._held_pending = 0.0
             now = time.monotonic()
             if self.rate > 0:
                 due = pace_start + paced_ticks * self.dt / self.rate
@@ -346,13 +361,18 @@ class PtyHost:
     def _run_calls(self) -> None:
         while True:
             try:
-                fn, args, kwargs, future = self._calls.get_nowait()
+                fn, args, kwargs, future, held = self._calls.get_nowait()
             except queue.Empty:
                 return
+            start = time.monotonic()
             try:
                 future.set_result(fn(*args, **kwargs))
             except Exception as exc:
                 future.set_exception(exc)
+            if held:
+                spent = time.monotonic() - start
+                self._held_pending += spent
+                self.held_s += spent
 
     def _next_io_time(self, default: float) -> float:
         times = [default]

@@ -58,6 +58,28 @@ def test_call_runs_in_the_host_thread_between_ticks():
             host.call(host.corrupt, "a", direction="sideways")
 
 
+@pytest.mark.parametrize("held", [False, True])
+def test_a_held_call_is_not_caught_up_afterwards(held):
+    """A plain call's wall time is made up in ticks once it returns (the clock keeps its pace);
+    a held one's is not: after it, the clock runs on from where it stood."""
+    rate, work_s, after_s = 50.0, 0.2, 0.3  # work under the 0.25 s the pacing catches up
+    with PtyHost({"a": FakeFirmware(1)}, rate=rate) as host:
+        time.sleep(0.05)
+        t0 = time.monotonic()
+        s0 = host.call(lambda: host.sim_time)
+        (host.call_held if held else host.call)(time.sleep, work_s)
+        time.sleep(after_s)
+        s1 = host.call(lambda: host.sim_time)
+        wall = time.monotonic() - t0
+    paced = rate * (wall - work_s)  # what the clock may add besides the work
+    if held:
+        assert s1 - s0 <= paced + 2 / 80
+        assert host.held_s == pytest.approx(work_s, abs=0.05)
+    else:
+        assert s1 - s0 > paced + 0.5 * rate * work_s
+        assert host.held_s == 0.0
+
+
 def test_command_line_serves_firmware(tmp_path):
     ports_file = tmp_path / "ports.json"
     spec = 'fake=tests.unit.serial.fake_firmware:FakeFirmware:{"seed": 4}'
