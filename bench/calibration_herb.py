@@ -7,17 +7,26 @@ packet, average grasps, and the execution time in simulated device seconds.
 
     python -m bench.calibration_herb [--smoke]
 
-Table 3's order, measured over seeds 1-8 (the benchmark runs 1 and 2), each herb on a cell of
-its own (table3): the paper's line (eq. 2), fitted to a database that spans 6-29 g at 40-115 mm,
-misses a curved grams-width curve at both ends of 5-15 g, while interpolation follows the curve
-between its points but carries each point's scatter. The means are 0.85 / 0.86 / 0.92
-(interpolation / least squares / refinement) against the paper's 0.75 / 0.86 / 0.94: the order
-holds, but interpolation trails least squares by 0.01 where the paper's trails by 0.11, and it is
-lowest on 3 herbs of 6 (1 to 5 in single seeds; 4 on seeds 1 and 2; the paper's one run: 5).
-The paper's gap lies about 1.4 standard deviations of a seed's gap (0.066) from ours.
+Table 3's order, measured over seeds 1-16 (the benchmark runs 1 and 2), each herb on a cell of
+its own (table3). Interpolation between single database grasps carries each point's scatter into
+every width it gives, and extrapolates the 40-55 mm segment below 40 mm. The paper's line (eq. 2)
+regresses the width on the grams, whose own scatter flattens it, so its results spread less than
+their targets (chinaberry, seeds 1-8: +0.7 g at 5 g, -1.3 g at 15 g); on wolfberry, whose
+grams-width curve bends (sim_hardware/herbs.py, arc_fill), it also misses both ends. The means
+are 0.82 / 0.87 / 0.93 (interpolation / least squares / refinement) against the paper's 0.75 /
+0.86 / 0.94, and interpolation is lowest on five of the six herbs' means, all but wolfberry, as
+in the paper: clearly on lilyturf, glehnia and angelica, barely on rehmannia and chinaberry. It
+trails least squares by less than in the paper (0.045 on the mean against 0.104; a seed's
+six-herb gap has a standard deviation of 0.15, so the paper's lies 1.6 standard errors from
+ours), and single runs vary: interpolation is lowest on 50 of the 96 herb runs, on 1 to 5
+herbs of a seed, on 2 to 5 of a pair of seeds (4 on the benchmark's, angelica tying), and the
+order of the means holds on 10 of the 16 seeds. The paper's table is one such run.
 Interpolation's mean is pulled down by single runs whose database is not monotone (a wider grasp
 that took less): between such points eq. 1 asks for absurd widths, as the paper's Fig. 11(b)
-shows its results scattered with "no fixed trend".
+shows its results scattered with "no fixed trend". Tried and not kept: grasps 15 % deeper
+(sink_mm, 7-9 g at 40 mm), so that more of 5-15 g lies below the database; interpolation was
+lowest on 59 of 80 herb runs of the five other herbs against 50 of 80 (seeds 1-16), a difference
+of 1.6 standard errors, while refinement fell from 0.92 to 0.91 on them.
 
 Table 4 against Table 3: the paper's own figures need more scatter when dispensing than when
 calibrating (refinement's R² of 0.94 is about 0.8 g at 5-15 g, under which +-2 g would take about

@@ -79,9 +79,10 @@ class Herb:
 #              the tubers, root segments, slices and fragments, which bridge over the arc. With the
 #              bend the paper's line (eq. 2) misses a curved database at both ends of 5-15 g, and
 #              least squares fell below interpolation (seeds 1-8: 0.84 against 0.86 at 0.3,
-#              interpolation lowest on 17 of 48 herb runs); without it the order of Table 3 holds,
-#              if narrowly (0.85 / 0.86 / 0.92 against the paper's 0.75 / 0.86 / 0.94, lowest on 24
-#              of 48), and sink_mm is 1.5 mm deeper so 40 and 77 mm keep their grams;
+#              interpolation lowest on 17 of 48 herb runs); without it the order of Table 3 holds
+#              (seeds 1-16: 0.82 / 0.87 / 0.93 against the paper's 0.75 / 0.86 / 0.94, interpolation
+#              lowest on 5 of the 6 herbs' means, as in the paper, and on 50 of 96 herb runs), and
+#              sink_mm is 1.5 mm deeper so 40 and 77 mm keep their grams;
 #   piece_g  - granular scatter: small enough that the paper's refinement can reach Table 3's
 #              R² > 0.9 at 5-15 g (whole 1-3 g slices of angelica or rehmannia could not, whatever
 #              the method), the pieces' footprint staying large for the large-piece herbs (§3.2).

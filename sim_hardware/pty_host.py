@@ -275,7 +275,7 @@ class PtyHost:
 
     def call_held(self, fn, *args, **kwargs):
         """As `call`, with the simulated clock held while fn runs: the wall time it takes is
-        the simulation's, not the devices'. Without the hold, a 80 ms render at 60 x would cost
+        the simulation's, not the devices'. Without the hold, an 80 ms render at 60 x would cost
         the cell about 5 simulated seconds that no real camera takes, and a different number of
         them at every rate."""
         return self._call(fn, args, kwargs, held=True)
