@@ -20,6 +20,14 @@ the most any controller could discharge per second on that powder (rate_bound).
 The goals (issue #4) are held per powder as well as pooled, since the pooled rate can pass on
 one free-flowing powder alone: per powder mean and max |error|, and a discharge rate of at least
 twice what the paper's algorithm reaches on that powder in the same run (ours.<powder>.*.pass).
+
+Tried on the reference powder and not kept (seeds 11, 0, 1, 2; as shipped 0.381 g/s, mean 0.018 g,
+max 0.099 g): a fine feed at 50 Hz instead of 25, 0.425 g/s at max 0.18 g, and with a 0.10 g
+fine margin instead of 0.15, 0.443 g/s at max 0.22 g; a 0.08 g margin alone, 0.413 g/s at max
+0.24 g; top-ups only when more than 0.05 g short, 0.384 g/s at max 0.15 g; a learned share of the
+coarse in-flight estimate (landing rate x transit overstates it by about 17 % as the stream slows,
+so the fine feed spends 4-5 s making up the cut's margin), 0.389 g/s at max 0.099 g but granule's
+max 0.11 -> 0.16 g. The fine stream's own in-flight scatter is what the max error pays for speed.
 """
 import argparse
 import math
