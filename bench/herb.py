@@ -5,9 +5,10 @@ Both start from the same grasp-volume experiment (herb paper §3.1) on the same 
 dispense on identically seeded cells. The paper: refinement equation, Fig. 5 loop at +-2 g,
 point-to-point moves. Ours: the adaptive width model (vision covariates, updated every grasp),
 the Fig. 5 decisions at +-0.8 g with futile top-ups skipped, blended moves, settling and pouring
-overlapped with the arm (see claw_cell_node/retrieval.py), the next grasp's image taken on the way out
-of the drawer so the vision computes while the claw places (bench/calibration_herb.py). A threshold sweep gives each side's
-error-versus-grasps curve; a fit of execution time against grasps gives the time budget.
+overlapped with the arm (see claw_cell_node/retrieval.py), the next grasp's image taken on the
+way out of the drawer so the vision computes while the claw places (dispense_tools/sim_claw_cell.py).
+A threshold sweep gives each side's error-versus-grasps curve; a fit of execution time against
+grasps gives the time budget.
 
 The oracle is a bound, not an algorithm: our loop and motion with a width model that reads the
 simulation's own expected grams at the scanned point (`OracleWidth`), so only the chance draw of

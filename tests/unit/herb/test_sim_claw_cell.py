@@ -1,4 +1,4 @@
-"""The calibration benchmark's §3.1 experiment: one herb's figures must not follow from another's."""
+"""The §3.1 experiment of the in-process claw cell: one herb's figures must not follow from another's."""
 from dispense_tools.sim_claw_cell import PAPER_METHODS, table3
 
 METHODS = PAPER_METHODS + ("ours",)
