@@ -222,7 +222,6 @@ class PtyHost:
         os.set_blocking(self._wake_w, False)
         self.lag_s = 0.0  # how far the clock fell behind its pace at worst
         self.held_s = 0.0  # wall seconds the clock stood still for `call_held`, in all
-        self._held_pending = 0.0  # of which the pacing has not yet been told
         for port in self._ports.values():
             port.link_path.parent.mkdir(parents=True, exist_ok=True)  # "powder_2/shelf_1": a cell's folder
             port.link = DeviceLink(self.firmwares[port.name], lambda data, p=port: self._queue_out(p, data))
@@ -330,9 +329,7 @@ class PtyHost:
     def serve_forever(self) -> None:
         pace_start, paced_ticks = time.monotonic(), 0
         while not self._stop.is_set():
-            self._run_calls()
-            pace_start += self._held_pending  # the clock resumes where it stood
-            self._held_pending = 0.0
+            pace_start += self._run_calls()  # after a held call the clock resumes where it stood
             now = time.monotonic()
             if self.rate > 0:
                 due = pace_start + paced_ticks * self.dt / self.rate
@@ -358,21 +355,22 @@ class PtyHost:
         except (BlockingIOError, OSError):
             pass  # a wake-up is already pending, or the host is shut down
 
-    def _run_calls(self) -> None:
+    def _run_calls(self) -> float:
+        """Run the queued calls; returns the wall seconds the held ones took."""
+        held_s = 0.0
         while True:
             try:
                 fn, args, kwargs, future, held = self._calls.get_nowait()
             except queue.Empty:
-                return
+                self.held_s += held_s
+                return held_s
             start = time.monotonic()
             try:
                 future.set_result(fn(*args, **kwargs))
             except Exception as exc:
                 future.set_exception(exc)
             if held:
-                spent = time.monotonic() - start
-                self._held_pending += spent
-                self.held_s += spent
+                held_s += time.monotonic() - start
 
     def _next_io_time(self, default: float) -> float:
         times = [default]
