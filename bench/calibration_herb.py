@@ -116,16 +116,18 @@ def mmss(seconds: float) -> str:
 
 # The experiment is seeded and gives the same result however its runs are spread over the cores,
 # so the herb benchmark takes what this one computed when none of the code it runs has changed
-# since: the key hashes every source file of the packages the experiment goes through.
+# since: the key hashes every source file of the packages the experiment goes through (of the
+# tools, only the in-process cell: the launcher or the CLI changing does not touch it).
 CACHE = RESULTS / "cache"
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CACHED_SOURCES = ("bench", "claw_cell_node", "dispense_common", "dispense_tools", "sim_hardware", "vision_node")
+CACHED_SOURCES = ("bench", "claw_cell_node", "dispense_common", "dispense_tools/sim_claw_cell.py", "sim_hardware",
+                  "vision_node")
 
 
 def _code_key(smoke: bool) -> str:
     h = hashlib.sha256(f"smoke={smoke} numpy={np.__version__} opencv={cv2.__version__}".encode())
-    for package in CACHED_SOURCES:
-        for path in sorted((ROOT / package).rglob("*.py")):
+    for source in (ROOT / name for name in CACHED_SOURCES):
+        for path in [source] if source.is_file() else sorted(source.rglob("*.py")):
             h.update(path.relative_to(ROOT).as_posix().encode())
             h.update(path.read_bytes())
     return h.hexdigest()[:20]
