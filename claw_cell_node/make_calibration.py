@@ -14,10 +14,10 @@ import pathlib
 
 import yaml
 
+from claw_cell_node.calibration import METHODS
 from dispense_tools.sim_claw_cell import table3
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-METHODS = ("interpolation", "least_squares", "refinement", "ours")
 
 
 def main(argv=None) -> int:

@@ -42,7 +42,6 @@ Goal = FillPacketWithHerb.Goal
 PHASES = {Goal.PHASE_OPENING_DRAWER: "opening drawer", Goal.PHASE_CHECKING_TAG: "checking tag",
           Goal.PHASE_GRASPING: "grasping", Goal.PHASE_POURING: "pouring",
           Goal.PHASE_CLOSING_DRAWER: "closing drawer"}
-METHODS = ("interpolation", "least_squares", "refinement", "ours")
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # assumption: the pan's reading drifts well under half a gram between packets (TAL220 + HX711),
 # so more than that is herb a failed packet left behind.
@@ -214,7 +213,7 @@ class ClawCellNode(DeviceNode):
 
         result = Result()
         try:
-            if method not in METHODS or goal.drawer not in self.slots or not goal.target_g > 0:
+            if method not in calibration.METHODS or goal.drawer not in self.slots or not goal.target_g > 0:
                 raise DeviceError(Result.INVALID_GOAL, f"goal for {goal.drawer!r} (method {method!r}, "
                                                        f"{goal.target_g} g) is not one this cell can serve")
             model = self._model(goal.herb_code, method)
