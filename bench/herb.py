@@ -27,7 +27,13 @@ herb's average error went from 0.62 to 0.37-0.55 g at +-0.6-1.0 g. Tried and not
 seeds, grasps per packet at +-0.6 g against 1.99 then): a Gaussian-process correction over the
 grasp points (length 25-60 mm) 1.91-2.10; a looser prior or faster forgetting 1.96-2.18;
 calibration grasps at 15-30 mm 1.91-1.96; the model carried over three earlier orders 2.06
-(0.36 g against 0.42 g). Each moved the grasps by no more than the seeds' scatter.
+(0.36 g against 0.42 g). Each moved the grasps by no more than the seeds' scatter. On seeds
+201-204 at +-0.8 g (1.96 grasps as shipped), a Gaussian process on log(grams / model's grams)
+over the grasp points (length 35-50 mm) gave 1.88-1.89; with it, grasping next to earlier grasps
+(where it has learnt the packing) instead of away from them gave 1.94-2.11, as the rims of earlier
+grasps add scatter of their own. By the simulation's truth at ours' grasps there, the packing at
+the grasp point accounts for about 40 % of the variance of log(expected / aimed) and the
+pieces that earlier grasps pushed aside under the jaws for much of the rest on some herbs.
 
 The §3.1 experiment is the calibration benchmark's, taken from its run when none of the code
 it goes through has changed since (bench/calibration_herb.py, calibrate); the wall time then

@@ -28,6 +28,11 @@ fine margin instead of 0.15, 0.443 g/s at max 0.22 g; a 0.08 g margin alone, 0.4
 coarse in-flight estimate (landing rate x transit overstates it by about 17 % as the stream slows,
 so the fine feed spends 4-5 s making up the cut's margin), 0.389 g/s at max 0.099 g but granule's
 max 0.11 -> 0.16 g. The fine stream's own in-flight scatter is what the max error pays for speed.
+Nor is the estimate at the cut what holds the rate back: with the simulation's own in-flight mass
+in its place (a bound for any estimate), 0.399 g/s at max 0.155 g, and with a 100 Hz stage
+between coarse and fine switched on that same truth, 0.387-0.396 g/s at max 0.16-0.18 g. The
+fine feed's 0.15 g at about 0.045 g/s, the wait for the coarse stream to land and the pipe's
+slide after the stop are what each dose pays beyond the one-cut bound.
 """
 import argparse
 import math
