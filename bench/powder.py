@@ -32,7 +32,11 @@ Nor is the estimate at the cut what holds the rate back: with the simulation's o
 in its place (a bound for any estimate), 0.399 g/s at max 0.155 g, and with a 100 Hz stage
 between coarse and fine switched on that same truth, 0.387-0.396 g/s at max 0.16-0.18 g. The
 fine feed's 0.15 g at about 0.045 g/s, the wait for the coarse stream to land and the pipe's
-slide after the stop are what each dose pays beyond the one-cut bound.
+slide after the stop are what each dose pays beyond the one-cut bound. Letting the fine feed
+stop while the coarse stream is still landing, when the reading plus what the pipe would still
+let through reaches the target (so that a 50 Hz fine stream need not overshoot there): 0.429 g/s
+at max 0.22 g on the reference powder, and at 25 Hz granule's max rose to 0.29 g with 1.3
+top-ups a dose, since the coarse powder the pipe keeps after such a stop comes out with the top-up.
 """
 import argparse
 import math
