@@ -88,7 +88,7 @@ class ClawCellNode(DeviceNode):
         self._herb: _Herb | None = None  # the herb in progress, its drawer open
         self._finished: dict[str, Result] = {}
         self.open_journal()
-        self.watch_stock("drawer_")
+        self.watch_stock(drawer_prefix(self.get_namespace()))
 
     # -- DeviceNode ---------------------------------------------------------------------
     def make_driver(self, backend):
@@ -288,6 +288,13 @@ class ClawCellNode(DeviceNode):
                 step()
             except DeviceError as exc:
                 self.get_logger().error(f"making the claw cell safe after {goal.dose_id}: {exc}")
+
+
+def drawer_prefix(namespace: str) -> str:
+    """What the ids of this cell's drawers start with in the formulary (master_node.formulary):
+    "drawer_" for the cell at /claw_cell, "herb_2/drawer_" for the one at /herb_2/claw_cell."""
+    cell = namespace.strip("/").rpartition("/")[0]
+    return f"{cell}/drawer_" if cell else "drawer_"
 
 
 def main(args=None):
