@@ -141,6 +141,11 @@ class LoadCell:
         """Add `grams` to the next `samples` conversions (an electrical glitch)."""
         self._spike_g, self._spike_left = grams, samples
 
+    @property
+    def spike_pending(self) -> int:
+        """Conversions an injected spike has still to reach."""
+        return self._spike_left
+
     def inject_drift(self, g_per_s: float) -> None:
         self._drift_rate = self.params.zero_drift_g_per_s + g_per_s
 

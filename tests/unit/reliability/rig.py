@@ -48,6 +48,20 @@ def granules(pid: str, items, doses: int = 1) -> dict:
             "items": [{"medicine": m, "amount": g, "unit": "g"} for m, g in items]}
 
 
+class DeviceLog:
+    """What the shelves' sequences log, as a shelf node's logger would print it, kept for the
+    scenarios to check."""
+
+    def __init__(self):
+        self.lines: list[tuple[str, str]] = []
+
+    def warning(self, text: str) -> None:
+        self.lines.append(("warning", text))
+
+    def error(self, text: str) -> None:
+        self.lines.append(("error", text))
+
+
 class PowderRig:
     """Submit prescriptions, `run()` the goals as the device nodes would, inject faults, read
     the outcome: statuses, dose records, stock, and the bowl's ground truth."""
@@ -61,6 +75,7 @@ class PowderRig:
         self.firmwares = {name: fw for name, fw in sim.firmwares.items() if name != "claw_cell"}
         self.reconnect_timeout_s = reconnect_timeout_s
         self.host = PtyHost(self.firmwares, rate=rate).start() if serial else None
+        self.log = DeviceLog()
         self.lift = LiftDriver(self._backend("lift"))
         self.lift.open()
         self.lift.home()
@@ -129,7 +144,7 @@ class PowderRig:
         driver = ShelfWeigherDriver(self._backend(f"shelf_{n}"))
         driver.open()
         sequence = DispenseSequence(driver, shelf=n, slots=len(self.cell.shelves[n - 1].bases),
-                                    journal=DoseJournal(self.state_dir / f"shelf_{n}.doses"),
+                                    journal=DoseJournal(self.state_dir / f"shelf_{n}.doses"), log=self.log,
                                     bring_bowl=lambda dose_id, pid, cancel: self.lift.move_to_shelf(n - 1),
                                     release_bowl=lambda dose_id, medicine, grams: self._at(dose_id, "released", grams))
         sequence.home()

@@ -101,13 +101,12 @@ def _describe(rig: PowderRig, pid: str) -> str:
 
 def _at(dose_prefix: str, point, action: Callable, min_g: float = 0.0):
     """A hook that runs action() once, at `point` of the first dose whose id starts with
-    dose_prefix, once the spoon holds min_g."""
-    armed = [True]
-
+    dose_prefix, once the spoon holds min_g; its `fired` says whether it has."""
     def hook(dose_id, where, grams):
-        if armed[0] and dose_id.startswith(dose_prefix) and where == point and grams >= min_g:
-            armed[0] = False
+        if not hook.fired and dose_id.startswith(dose_prefix) and where == point and grams >= min_g:
+            hook.fired = True
             action()
+    hook.fired = False
     return hook
 
 
@@ -159,10 +158,12 @@ def _switch_stuck_open(rig):
 
 
 def _loadcell_spike(rig):
-    rig.hook = _at(ANGELICA_DOSE, PHASE_DISCHARGING,
-                   lambda: rig.inject("shelf_1", "loadcell_spike", grams=5.0, samples=3), min_g=1.0)
+    hook = rig.hook = _at(ANGELICA_DOSE, PHASE_DISCHARGING,
+                          lambda: rig.inject("shelf_1", "loadcell_spike", grams=5.0, samples=3), min_g=1.0)
     rig.run()
-    return codes(rig) == {ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
+    # The glitch reached the readings mid-discharge, and the dose still ended within tolerance.
+    reached = hook.fired and rig.call(lambda: rig.firmwares["shelf_1"].cell.spike_pending) == 0
+    return reached and codes(rig) == {ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
 
 
 def _loadcell_drift(rig):
@@ -233,7 +234,8 @@ def _stall_while_homing(rig):
     rig.inject("shelf_1", "stall", moves=1)
     rig.restart_shelf(1)
     rig.run()
-    return codes(rig) == {ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
+    homed_again = any("homing failed" in text for _, text in rig.log.lines)
+    return homed_again and codes(rig) == {ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
 
 
 def _master_and_shelf_killed_together(rig):
@@ -297,10 +299,13 @@ def _link_corrupt(rig):
         ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
 
 
-def _link_drop(rig):
-    rig.host.drop("shelf_1", frames=3)
+def _link_drop(rig, match: bytes, counter: str):
+    """Shelf 1's next frame holding `match` is lost on the wire. A lost ACK: the host sends the
+    command again (the controller answers a repeated seq without running it twice). A lost DONE:
+    the gap in the controller's frame numbers makes the host ask RESULT, which sends it again."""
+    rig.host.drop("shelf_1", frames=1, match=match)
     rig.run()
-    return codes(rig) == {ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
+    return rig.link_stats(1).get(counter, 0) >= 1 and codes(rig) == {ANGELICA: 0, LILYTURF: 0, WOLFBERRY: 0}
 
 
 def _link_disconnect(rig, down_s):
@@ -353,7 +358,10 @@ SCENARIOS = [
              _master_killed_after_last_record),
     Scenario("master killed after a failed dose", "resumed order still FAILED", _master_killed_after_a_failure),
     Scenario("serial: corrupted frames", "checksum NAK, retried; within tolerance", _link_corrupt, serial=True),
-    Scenario("serial: dropped frames", "retransmitted; within tolerance", _link_drop, serial=True),
+    Scenario("serial: dropped ACK", "command sent again, run once; within tolerance",
+             lambda rig: _link_drop(rig, b" ACK ", "retransmits"), serial=True),
+    Scenario("serial: dropped DONE", "RESULT asked, completion sent again; within tolerance",
+             lambda rig: _link_drop(rig, b" DONE ", "result_queries"), serial=True),
     Scenario("serial: disconnect mid-dose", "reconnected; dose delivered once",
              lambda rig: _link_disconnect(rig, down_s=0.3), serial=True),
     Scenario("serial: disconnect beyond the timeout", "DISCONNECTED; nothing twice; spoon refused",
