@@ -38,6 +38,10 @@ def test_eq4_rotation_is_table1_with_joints_2_3_reversed(joints):
     for (alpha, a, d, fixed), theta in zip(kin.DH_TABLE, (joints[0], -joints[1], -joints[2], -90.0, 90.0)):
         T = T @ kin.dh(alpha, a, d, theta)
     np.testing.assert_allclose(T[:3, :3], printed, atol=1e-12)
+    # The cell's chain (theta_5 = -90 deg, as Table 1 prints it) is that product turned half a
+    # turn about the optical axis: image columns and rows point the other way.
+    half_turn = np.diag([-1.0, -1.0, 1.0, 1.0])
+    np.testing.assert_allclose(kin.camera_pose(joints[0], -joints[1], -joints[2]) @ half_turn, T, atol=1e-9)
 
 
 def test_eq5_round_trip():

@@ -96,6 +96,7 @@ def test_decrement_is_idempotent_per_dose(formulary):
 
 def test_stock_never_goes_negative(formulary):
     assert formulary.decrement("drawer_1", 900.0, "RX-1/0/0/0") == 0.0
+    assert formulary.stock("drawer_1") == 0.0
 
 
 def test_refill_records_lot_grams_operator_and_time():

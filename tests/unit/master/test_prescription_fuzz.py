@@ -2,7 +2,7 @@
 import math
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from dispense_common.units import accepted_units
@@ -89,8 +89,7 @@ def test_random_prescriptions_are_answered(raw):
 def test_accepted_prescriptions_respect_every_limit_and_plan_exactly(raw):
     result = validate(raw, _FORMULARY)
     _check_answer(result)
-    if not result.accepted:
-        return
+    assume(result.accepted)  # a rejection is checked above; too few acceptances fail the test
     for it in result.items:
         med = _FORMULARY.medicine(it.medicine_code)
         assert it.grams_per_dose <= per_dose_limits(med, result.kind, _FORMULARY.policy)[1] + 1e-9

@@ -95,9 +95,14 @@ def test_resume_after_restart_resends_unfinished_doses_once(stores, tmp_path):
 
     restarted = FakeCell()
     d2 = restarted.dispatcher(formulary, ledger)  # a new master on the same ledger
-    assert d2.resume() == 2
-    assert {g.dose_id for g in restarted.sent} >= in_flight
-    answer_all(restarted, d2)
+    assert d2.resume() == 2  # the dose in flight and the one queued behind the first
+    resent = []
+    while restarted.sent:
+        goal = restarted.sent.pop(0)
+        resent.append(goal.dose_id)
+        d2.on_result(goal, DeviceResult(errors.OK, measured_g=goal.target_g + 0.03, device=f"/{goal.queue}"))
+    assert len(resent) == len(set(resent)) == 2  # each unfinished dose once
+    assert in_flight <= set(resent) and first.dose_id not in resent
     assert len(ledger.records("RX-G1")) == 3
     assert restarted.statuses[-1].state == DONE
 

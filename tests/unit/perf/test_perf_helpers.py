@@ -2,11 +2,12 @@
 and trace logs, and the N-shelf cells. No ROS, no timing assertions."""
 import math
 import os
+import time
 
 import pytest
 
 from bench import perf_cells
-from bench.perf_stats import (FrameEntry, FrameIndex, cpu_percent, format_entry, parse_entry, parse_stat,
+from bench.perf_stats import (FrameEntry, FrameIndex, ProcSample, cpu_percent, format_entry, parse_entry, parse_stat,
                               parse_status_rss_mb, read_disk_log, read_frame_log, sample_process, summary_ms)
 from bench.perf_trace import read_trace
 from master_node.formulary import Formulary
@@ -27,14 +28,21 @@ def test_parse_status_reads_vmrss_and_a_zombie_has_none():
     assert math.isnan(parse_status_rss_mb("Name:\tx\nState:\tZ (zombie)\n"))
 
 
-def test_sample_process_reads_this_process_and_cpu_percent_is_spent_over_wall():
+def test_sample_process_reads_this_process_cpu_time():
     before = sample_process(os.getpid(), 10.0)
-    sum(i * i for i in range(200_000))
+    end = time.process_time() + 0.2
+    while time.process_time() < end:  # 0.2 s of this process's CPU
+        pass
     after = sample_process(os.getpid(), 12.0)
     assert before.rss_mb > 1 and before.threads >= 1
-    assert after.cpu_s >= before.cpu_s
-    assert cpu_percent(before, after) == pytest.approx(100 * (after.cpu_s - before.cpu_s) / 2.0)
+    assert after.cpu_s - before.cpu_s >= 0.15  # /proc counts in clock ticks (10 ms)
     assert sample_process(2 ** 22 + 12345, 0.0) is None  # above pid_max: no such process
+
+
+def test_cpu_percent_is_cpu_spent_over_wall_time():
+    before, after = ProcSample(10.0, 1.0, 50.0, 4), ProcSample(12.0, 1.5, 50.0, 4)
+    assert cpu_percent(before, after) == pytest.approx(25.0)
+    assert math.isnan(cpu_percent(after, after))
 
 
 def test_summary_in_ms_and_empty():

@@ -20,12 +20,14 @@ def run_for(base: GallipotBase, seconds: float, hz: float, rng, t0: float = 0.0,
 
 
 def test_fresh_rate_at_100_hz_is_table_6s():
-    base = GallipotBase(REFERENCE, 500.0)
-    rng = np.random.default_rng(1)
-    steps = base.drive(0.0, 1.0, 100.0, rng)  # 4 teeth, before the bed compacts much
-    assert steps == pytest.approx(100.0)
-    released = 500.0 - base.stock_g
-    assert released == pytest.approx(P.TABLE6_FRESH_G_PER_S, rel=0.35)
+    released = []
+    for seed in range(40):  # a tooth's load spreads by 25 %: average over gallipots
+        base = GallipotBase(REFERENCE, 500.0)
+        assert base.drive(0.0, 1.0, 100.0, np.random.default_rng(seed)) == pytest.approx(100.0)
+        released.append(500.0 - base.stock_g)
+    # 4 teeth, the bed compacting a little from the first: the fresh rate times their slow-down.
+    slowdown = np.mean([P.TABLE6_FLOOR + (1 - P.TABLE6_FLOOR) * np.exp(-k / P.TABLE6_TEETH) for k in range(4)])
+    assert np.mean(released) == pytest.approx(P.TABLE6_FRESH_G_PER_S * slowdown, rel=0.05)
 
 
 def test_rate_slows_to_the_floor_and_coupling_loosens_the_bed():

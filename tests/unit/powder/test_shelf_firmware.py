@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 from dispense_common import errors
@@ -39,8 +41,9 @@ def test_id_and_status(shelf):
     fw, s = shelf
     assert s.request("ID") == {"device": "shelf_weigher", "fw": "1.0.0", "proto": "1", "shelf": "0", "slots": "5"}
     status = s.request("STATUS")
-    assert status == {"state": "idle", "slot": "-1", "steps": "0", "platform": "retracted", "homed": "0",
-                      "grams": status["grams"], "err": "0"}
+    grams = status.pop("grams")
+    assert status == {"state": "idle", "slot": "-1", "steps": "0", "platform": "retracted", "homed": "0", "err": "0"}
+    assert re.fullmatch(r"-?\d+\.\d\d", grams) and abs(float(grams)) <= 0.05  # an empty spoon, to 0.01 g
 
 
 def test_unknown_command_and_bad_arguments(shelf):

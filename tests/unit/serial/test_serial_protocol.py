@@ -64,16 +64,18 @@ def test_truncated_frame_is_rejected():
         assert info.value.code == errors.BAD_FRAME
 
 
-@pytest.mark.parametrize("line", [b"hello", b"$", b"$1 ACK*0000", b"$x ACK ID*1234", b"$99999 ACK ID*0000"])
+@pytest.mark.parametrize("line", [b"hello", b"$"])
 def test_garbage_lines_are_errors(line):
-    with pytest.raises(FrameError):
+    with pytest.raises(FrameError) as info:
         protocol.decode(line)
+    assert info.value.code == errors.BAD_FRAME
 
 
-def test_out_of_range_seq_rejected_even_with_valid_crc():
-    body = b"70000 ACK ID"
-    with pytest.raises(FrameError):
+@pytest.mark.parametrize("body", [b"", b"1", b"1 ACK", b"x ACK ID", b"70000 ACK ID", b"99999 ACK ID"])
+def test_bad_headers_are_rejected_even_with_a_valid_crc(body):
+    with pytest.raises(FrameError) as info:
         protocol.decode(b"$" + body + b"*%04X" % protocol.crc16(body))
+    assert info.value.code == errors.BAD_FRAME
 
 
 def test_unknown_type_rejected_even_with_valid_crc():
