@@ -17,9 +17,7 @@ unconfigured or faulted device too.
 import pathlib
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -28,6 +26,7 @@ from dispense_common.device import make_backend
 from dispense_common.errors import DeviceError
 from dispense_common.journal import DoseJournal
 from dispense_msgs.msg import DeviceStatus, Inventory
+from dispense_tools import diagnostics
 from dispense_tools.clock_thread import ClockThread
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -52,7 +51,7 @@ class DeviceNode(LifecycleNode):
         self._declare("sim_rate", 0.0, "sim driver: simulated seconds per wall second (0: as fast as possible)")
         self._declare("autostart", True, "configure and activate at start-up")
         self._declare("hardware_id", "", "hardware id in diagnostics; empty: the node's name")
-        self._declare("diagnostics_period_s", 1.0, "period of /diagnostics, wall seconds")
+        self._declare("diagnostics_period_s", diagnostics.PERIOD_S, "period of /diagnostics, wall seconds")
         # At rest the telemetry only repeats itself; at 60 x simulated time it was most of an
         # idle cell's CPU (docs/performance.md).
         self._declare("idle_telemetry_hz", 1.0, "telemetry while the mechanism rests, Hz of "
@@ -71,11 +70,8 @@ class DeviceNode(LifecycleNode):
         self._lock = threading.Lock()
         self._clock_thread = ClockThread(self)  # device nodes spin a MultiThreadedExecutor
         self._status_pub = self.create_publisher(DeviceStatus, "status", LATCHED)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        # Diagnostics are for a person watching (rqt_robot_monitor): their period is wall time,
-        # or a cell simulated at 60 x would publish them 60 times a second.
-        self._diag_timer = self.create_timer(self.param("diagnostics_period_s"), self._publish_diagnostics,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diag_timer = diagnostics.publish_periodically(self, self._diagnostic_status,
+                                                           self.param("diagnostics_period_s"))
         self._publish_status()
         if self.param("autostart"):
             self._autostart_timer = self.create_timer(0.01, self._autostart)
@@ -266,9 +262,9 @@ class DeviceNode(LifecycleNode):
         msg.last_error = self.last_error
         self._status_pub.publish(msg)
 
-    def _publish_diagnostics(self):
-        level = {DeviceStatus.FAULT: DiagnosticStatus.ERROR, DeviceStatus.ESTOP: DiagnosticStatus.ERROR,
-                 DeviceStatus.UNCONFIGURED: DiagnosticStatus.WARN}.get(self.state, DiagnosticStatus.OK)
+    def _diagnostic_status(self) -> diagnostics.Status:
+        level = {DeviceStatus.FAULT: diagnostics.ERROR, DeviceStatus.ESTOP: diagnostics.ERROR,
+                 DeviceStatus.UNCONFIGURED: diagnostics.WARN}.get(self.state, diagnostics.OK)
         values = {
             "driver": self.param("driver"),
             "port": self.describe_port(),
@@ -281,18 +277,9 @@ class DeviceNode(LifecycleNode):
         message = self.last_error or _STATE_NAMES[self.state]
         if self._stock_prefix is not None:
             values["stock low"] = ", ".join(self._stock_low) or "none"
-            if self._stock_low and level == DiagnosticStatus.OK:
-                level, message = DiagnosticStatus.WARN, f"stock low: {values['stock low']}"
-        status = DiagnosticStatus(
-            level=level,
-            name=self.get_fully_qualified_name().lstrip("/").replace("/", ": "),
-            message=message,
-            hardware_id=self.param("hardware_id") or self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=v) for k, v in values.items()],
-        )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(array)
+            if self._stock_low and level == diagnostics.OK:
+                level, message = diagnostics.WARN, f"stock low: {values['stock low']}"
+        return diagnostics.Status(level, message, values, hardware_id=self.param("hardware_id"))
 
 
 def low_stock(items, prefix: str) -> list[str]:

@@ -71,6 +71,17 @@ class DeviceResult:
 
 
 @dataclasses.dataclass
+class Backlog:
+    """What the order book holds at one moment (for the master's diagnostics)."""
+
+    in_progress: int  # prescriptions accepted that still owe doses
+    waiting: dict[str, int]  # queue -> doses waiting to be sent to its device
+    in_flight: set[str]  # queues whose device has a dose now
+    out_of_service: dict[str, str]  # queue -> why its device cannot serve
+    offline_cells: list[str]
+
+
+@dataclasses.dataclass
 class _Order:
     prescription_id: str
     total: int
@@ -378,6 +389,13 @@ class Dispatcher:
     def idle(self) -> bool:
         with self._lock:
             return not self._in_flight and not any(self._queues.values())
+
+    def backlog(self) -> Backlog:
+        with self._lock:
+            return Backlog(in_progress=len({g.prescription_id for g in self._owed()}),
+                           waiting={queue: len(goals) for queue, goals in self._queues.items()},
+                           in_flight=set(self._in_flight), out_of_service=dict(self._out_of_service),
+                           offline_cells=sorted(self._offline_cells))
 
     def _record(self, goal: Goal, result: DeviceResult) -> DoseRecord:
         within = (result.error_code == errors.OK

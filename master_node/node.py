@@ -1,8 +1,9 @@
 """Master node: prescriptions from /prescriptions become device goals; every dose is recorded.
 
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
-(latched); services ~/get_inventory, ~/refill, ~/get_claw_calibration, ~/set_claw_calibration;
-action clients /<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
+(latched), /diagnostics (status "master", WARN while authentication is off); services
+~/get_inventory, ~/refill, ~/get_claw_calibration, ~/set_claw_calibration; action clients
+/<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
 """
 import json
@@ -23,9 +24,10 @@ from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
                                Prescription, PrescriptionStatus, SimTruth)
 from dispense_msgs.srv import GetClawCalibration, GetInventory, Refill, SetClawCalibration
+from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin
-from master_node.dispatcher import DeviceResult, Dispatcher, StatusUpdate
+from master_node.dispatcher import Backlog, DeviceResult, Dispatcher, StatusUpdate
 from master_node.formulary import DATA_DIR, HERB_QUEUE, Formulary, FormularyError
 from master_node.planning import PlanConfig
 
@@ -37,6 +39,32 @@ RECORDS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
 INTAKE = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 GOAL_RESPONSE_TIMEOUT_S = 5.0
 OUTBOX_PERIOD_S = 0.1  # only goals whose server is not up yet, and lost answers, wait this long
+
+
+def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog, queues,
+                  accepted: int, rejected: int) -> diagnostics.Status:
+    """The master's diagnostic status: WARN while authentication is off, with its order book
+    (backlog) per device queue and the prescriptions accepted and rejected since it started."""
+    in_progress = f"{backlog.in_progress} prescription(s) in progress"
+    if require_signatures:
+        level, message = diagnostics.OK, f"authentication on; {in_progress}"
+    else:
+        level, message = diagnostics.WARN, ("authentication off: unsigned prescriptions are accepted "
+                                            "(simulated cell only)")
+    values = {
+        "require_signatures": str(require_signatures).lower(),
+        "trusted keys": trusted_keys if require_signatures else "not used",
+        "prescriptions in progress": str(backlog.in_progress),
+        "accepted since start": str(accepted),
+        "rejected since start": str(rejected),
+    }
+    for queue in sorted(set(queues) | set(backlog.waiting) | backlog.in_flight):
+        value = f"{backlog.waiting.get(queue, 0)} waiting, {int(queue in backlog.in_flight)} in flight"
+        if queue in backlog.out_of_service:
+            value += f"; out of service: {backlog.out_of_service[queue]}"
+        values[f"queue {queue}"] = value
+    values["offline cells"] = ", ".join(backlog.offline_cells) or "none"
+    return diagnostics.Status(level, message, values)
 
 
 def to_time_msg(seconds: float):
@@ -99,6 +127,11 @@ class MasterNode(Node):
         self._operator_verifier = (
             Verifier.from_path(self._param("trusted_keys"), seen=self.ledger.knows_request)
             if self._param("require_signatures") else None)
+        # As read at start-up: what the authenticator above enforces, whatever is set later.
+        self._signatures_required = self._param("require_signatures")
+        self._trusted_keys = self._param("trusted_keys")
+        self._accepted = self._rejected = 0
+        diagnostics.publish_periodically(self, self._diagnostic_status)
 
         self.create_subscription(Prescription, "/prescriptions", self._on_prescription, INTAKE)
         self.create_subscription(SimTruth, "/sim/ground_truth", self._on_truth, INTAKE)
@@ -170,8 +203,10 @@ class MasterNode(Node):
     def _on_prescription(self, msg: Prescription):
         update = self.dispatcher.submit(msg)
         if update.state == PrescriptionStatus.REJECTED:
+            self._rejected += 1
             self.get_logger().warning(f"rejected {update.prescription_id!r}: {update.reason}")
         else:
+            self._accepted += 1
             self.get_logger().info(f"accepted {update.prescription_id!r}: {update.total} dose(s)")
 
     def _on_device_status(self, queue: str, msg: DeviceStatus, info):
@@ -316,6 +351,10 @@ class MasterNode(Node):
         msg = Inventory(items=self._inventory_items())
         msg.stamp = self.get_clock().now().to_msg()
         self._inventory_pub.publish(msg)
+
+    def _diagnostic_status(self) -> diagnostics.Status:
+        return master_status(self._signatures_required, self._trusted_keys, self.dispatcher.backlog(),
+                             self._device_clients, self._accepted, self._rejected)
 
     def _stock_low(self, container: str, grams: float):
         self.get_logger().warning(f"stock low in {container}: {grams:.1f} g left; refill it")

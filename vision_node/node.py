@@ -6,9 +6,14 @@ cell by triggering the camera's capture service, on a real camera the next pair 
 runs the HSV filter and ROI scan with the herb's colour range from the formulary, triangulates
 and converts to the arm and drawer frames (vision_node.locate, pure), and publishes the left
 image with the ROI drawn on vision/debug_image for rqt_image_view.
+
+Its status on /diagnostics ("claw_cell: vision") counts the requests served and the stereo pairs
+received; it is WARN while the camera cannot deliver: a capture service that is not up, or a
+streaming camera that has sent no pair for image_timeout_s.
 """
 import pathlib
 import threading
+import time
 
 import numpy as np
 import rclpy
@@ -22,6 +27,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from dispense_msgs.srv import FindGraspRegion
+from dispense_tools import diagnostics
 from dispense_tools.clock_thread import ClockThread
 from dispense_tools.spin import spin
 from master_node.formulary import DATA_DIR
@@ -41,6 +47,33 @@ def intrinsics(left: CameraInfo, right: CameraInfo) -> Intrinsics:
                       baseline_mm=-right.p[3] / f * 1000.0)
 
 
+def vision_status(*, camera: str, capture_service: str, capture_ready: bool, pairs: int, pair_age_s: float | None,
+                  camera_info: int, served: int, failed: int, last_request: str, last_request_age_s: float | None,
+                  running_s: float, timeout_s: float) -> diagnostics.Status:
+    """The vision node's diagnostic status. Ages are wall seconds (None: never); a camera that
+    renders on request (capture_service) sends nothing between requests, so only a streaming
+    camera's silence is a warning."""
+    def age(seconds):
+        return "never" if seconds is None else f"{seconds:.1f}"
+    values = {
+        "camera": f"{camera}, on request by {capture_service}" if capture_service else f"{camera}, streaming",
+        "stereo pairs received": str(pairs),
+        "last stereo pair age (s)": age(pair_age_s),
+        "camera info": f"{camera_info} of 2 received",
+        "requests served": str(served),
+        "requests failed": str(failed),
+        "last request": last_request or "none",
+        "last request age (s)": age(last_request_age_s),
+    }
+    silent_s = running_s if pair_age_s is None else pair_age_s
+    if capture_service and not capture_ready:
+        return diagnostics.Status(diagnostics.WARN, f"camera capture service {capture_service} is not available",
+                                  values)
+    if not capture_service and silent_s > timeout_s:
+        return diagnostics.Status(diagnostics.WARN, f"no stereo pair from {camera} for {silent_s:.0f} s", values)
+    return diagnostics.Status(diagnostics.OK, f"{served} request(s) served", values)
+
+
 class VisionNode(Node):
     def __init__(self, **kwargs):  # kwargs as rclpy.node.Node takes them, e.g. to compose nodes
         super().__init__("vision", **kwargs)
@@ -58,7 +91,11 @@ class VisionNode(Node):
         cam = self._param("camera_namespace")
         self._pair = {}
         self._pair_count = 0
+        self._pair_time: float | None = None  # time.monotonic() of the last pair
         self._cv = threading.Condition()
+        self._started = time.monotonic()
+        self._served = self._failed = 0
+        self._last_request, self._last_request_time = "", None
         for side in ("left", "right"):
             self.create_subscription(Image, f"{cam}/{side}/image_raw",
                                      lambda m, s=side: self._on_image(s, m), 2, callback_group=group)
@@ -68,7 +105,10 @@ class VisionNode(Node):
         self._debug_pub = self.create_publisher(Image, "vision/debug_image", 2)
         capture = self._param("capture_service")
         self._capture = self.create_client(Trigger, capture, callback_group=group) if capture else None
+        self._camera_name = self.resolve_topic_name(cam)  # full names, for the diagnostics
+        self._capture_name = self.resolve_service_name(capture) if capture else ""
         self.create_service(FindGraspRegion, "find_grasp_region", self._find, callback_group=group)
+        diagnostics.publish_periodically(self, self._diagnostic_status)
         self.get_logger().info(f"vision ready; {len(self.drawers)} drawers from {self._param('drawers_file')}")
 
     def _declare(self, name, default, description):
@@ -83,6 +123,7 @@ class VisionNode(Node):
             if "left" in self._pair and "right" in self._pair and \
                     self._pair["left"].header.stamp == self._pair["right"].header.stamp:
                 self._pair_count += 1
+                self._pair_time = time.monotonic()
                 self._cv.notify_all()
 
     def _on_info(self, side, msg):
@@ -107,6 +148,15 @@ class VisionNode(Node):
             return self._pair["left"], self._pair["right"]
 
     def _find(self, request, response):
+        self._answer(request, response)
+        with self._cv:
+            self._served += 1
+            self._failed += not response.success
+            self._last_request = f"{'ok' if response.success else 'failed'}: {response.message}"
+            self._last_request_time = time.monotonic()
+        return response
+
+    def _answer(self, request, response):
         drawer = self.drawers.get(request.drawer)
         if drawer is None:
             response.success, response.message = False, f"unknown drawer {request.drawer!r}"
@@ -140,6 +190,19 @@ class VisionNode(Node):
         debug.header = left.header
         self._debug_pub.publish(debug)
         return response
+
+    def _diagnostic_status(self) -> diagnostics.Status:
+        now = time.monotonic()
+        with self._cv:
+            pairs, pair_time, served, failed = self._pair_count, self._pair_time, self._served, self._failed
+            last_request, last_time = self._last_request, self._last_request_time
+        return vision_status(
+            camera=self._camera_name, capture_service=self._capture_name,
+            capture_ready=self._capture is not None and self._capture.service_is_ready(), pairs=pairs,
+            pair_age_s=None if pair_time is None else now - pair_time, camera_info=len(self._info),
+            served=served, failed=failed, last_request=last_request,
+            last_request_age_s=None if last_time is None else now - last_time,
+            running_s=now - self._started, timeout_s=self._param("image_timeout_s"))
 
     def destroy_node(self):
         self._clock_thread.close()

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import yaml
 
+from dispense_tools import diagnostics
+
 REPO = Path(__file__).resolve().parents[3]
 
 
@@ -27,8 +29,8 @@ def matches(params: dict, name: str) -> bool:
 
 
 def status_name(node: dict) -> str:
-    """dispense_tools.device_node's naming rule: the full node name, '/' written as ': '."""
-    return f"{node.get('namespace', '')}/{node['name']}".lstrip("/").replace("/", ": ")
+    """The status name a node of the cell file publishes (dispense_tools.diagnostics)."""
+    return diagnostics.status_name(f"{node.get('namespace', '')}/{node['name']}")
 
 
 def test_every_node_of_the_example_cell_has_exactly_one_analyzer():
