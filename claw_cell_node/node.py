@@ -19,7 +19,7 @@ import uuid
 
 import rclpy
 import yaml
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
@@ -99,7 +99,7 @@ class ClawCellNode(DeviceNode):
         self.driver.home()
         self._server = ActionServer(
             self, FillPacketWithHerb, "fill_packet_with_herb", execute_callback=self._execute,
-            goal_callback=lambda _: GoalResponse.ACCEPT, cancel_callback=lambda _: CancelResponse.ACCEPT,
+            goal_callback=lambda _: GoalResponse.ACCEPT, cancel_callback=self.on_cancel_request,
             callback_group=self._group)
 
     def deactivate_device(self):
@@ -118,7 +118,8 @@ class ClawCellNode(DeviceNode):
             self._weight_pub.publish(msg)
 
     def diagnostic_values(self):
-        return {"method": self.param("method"), "herb in progress": self._herb.drawer if self._herb else "none"}
+        herb = self._herb  # once: an action thread may end the herb meanwhile
+        return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none"}
 
     # -- calibration --------------------------------------------------------------------
     def _model(self, code: str, method: str) -> calibration.WidthModel:
@@ -178,14 +179,14 @@ class ClawCellNode(DeviceNode):
     # -- action -------------------------------------------------------------------------
     def _execute(self, goal_handle):
         goal = goal_handle.request
-        with self._busy:
+        with self.cancel_flag(goal_handle) as cancel, self._busy:
             self.set_busy(True)
             try:
-                result = self._fill(goal, goal_handle)
+                result = self._fill(goal, goal_handle, cancel)
             finally:
                 self.set_busy(False)
         if result.error_code:
-            self.record_error(RuntimeError(result.error_msg))
+            self.record_error(DeviceError(result.error_code, result.error_msg))
             if result.error_code == Result.CANCELLED and goal_handle.is_cancel_requested:
                 goal_handle.canceled()
             else:
@@ -194,20 +195,17 @@ class ClawCellNode(DeviceNode):
             goal_handle.succeed()
         return result
 
-    def _fill(self, goal, goal_handle) -> Result:
+    def _fill(self, goal, goal_handle, cancel: threading.Event) -> Result:
         if goal.dose_id in self._finished:  # a resent goal: answer, never dispense twice
             return self._finished[goal.dose_id]
         if goal.dose_id in self.journal:
             return Result(error_code=Result.OUTCOME_UNKNOWN, error_msg=(
                 f"{goal.dose_id} was started before the claw cell's node restarted; whether it "
                 "reached the packet is unknown, so it is not dispensed again: check the packet"))
-        cancel = threading.Event()
         method = goal.method or self.param("method")
         start_t = self._status_t()
 
         def feedback(phase, grasps=0, grams=0.0):
-            if goal_handle.is_cancel_requested:
-                cancel.set()
             goal_handle.publish_feedback(Feedback(phase=phase, phase_name=PHASES.get(phase, ""), grasps=grasps,
                                                   grams=grams, target_g=goal.target_g))
 
@@ -259,6 +257,11 @@ class ClawCellNode(DeviceNode):
                 else Result.DEVICE_FAULT
             result.error_code = code
             result.error_msg = f"claw cell, {goal.herb} packet {goal.packet_index}: {exc}"
+            self._make_safe(goal)
+        except Exception as exc:  # a defect of ours, not the device's: still make it safe and answer
+            result.error_code = Result.DEVICE_FAULT
+            result.error_msg = f"claw cell, {goal.herb} packet {goal.packet_index}: internal error {exc!r}"
+            self.get_logger().error(result.error_msg)
             self._make_safe(goal)
         result.device_time_s = max(0.0, self._status_t() - start_t)
         self._finished[goal.dose_id] = result

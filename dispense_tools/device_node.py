@@ -14,10 +14,12 @@ would.
 Status (latched) and diagnostics (1 Hz) are published in every state, so an operator sees an
 unconfigured or faulted device too.
 """
+import contextlib
 import pathlib
 import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import CancelResponse
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -68,6 +70,7 @@ class DeviceNode(LifecycleNode):
         self.last_error = ""
         self.last_error_code = 0
         self._lock = threading.Lock()
+        self._cancels: dict[bytes, threading.Event] = {}  # goal id -> its work's cancel flag
         self._clock_thread = ClockThread(self)  # device nodes spin a MultiThreadedExecutor
         self._status_pub = self.create_publisher(DeviceStatus, "status", LATCHED)
         self._diag_timer = diagnostics.publish_periodically(self, self._diagnostic_status,
@@ -100,6 +103,30 @@ class DeviceNode(LifecycleNode):
 
     def _on_inventory(self, msg) -> None:
         self._stock_low = low_stock(msg.items, self._stock_prefix)
+
+    # -- cancelling a goal ------------------------------------------------------------------
+    # rclpy only marks a goal whose cancel it accepted (is_cancel_requested), which work that is
+    # moving a motor or waiting for the lift does not look at. The cancel callback raises the
+    # goal's flag at once instead; the drivers ESTOP a command whose flag is up.
+    @contextlib.contextmanager
+    def cancel_flag(self, goal_handle):
+        """The flag the work of this goal watches, for as long as the work runs."""
+        key = bytes(goal_handle.goal_id.uuid)
+        with self._lock:
+            flag = self._cancels.setdefault(key, threading.Event())
+        try:
+            yield flag
+        finally:
+            with self._lock:
+                self._cancels.pop(key, None)
+
+    def on_cancel_request(self, goal_handle) -> CancelResponse:
+        """Action servers' cancel callback: accept, and raise the goal's flag (a goal whose work
+        has not picked its flag up yet finds it raised)."""
+        if goal_handle.is_active:
+            with self._lock:
+                self._cancels.setdefault(bytes(goal_handle.goal_id.uuid), threading.Event()).set()
+        return CancelResponse.ACCEPT
 
     def destroy_node(self):
         self._close_backend()  # first: its reader thread publishes on this node
@@ -158,7 +185,7 @@ class DeviceNode(LifecycleNode):
             identity = self.driver.open()
             self.identity = {"device": identity.device, "fw": identity.fw, "proto": identity.proto}
             self.driver.subscribe(self._on_driver_event)
-        except (DeviceError, OSError, ValueError) as exc:
+        except Exception as exc:  # rclpy would swallow it and leave the device in ERROR, unexplained
             self._fail(f"configure failed on {self.describe_port()}: {exc}", exc)
             self._close_backend()
             return TransitionCallbackReturn.FAILURE
@@ -171,7 +198,7 @@ class DeviceNode(LifecycleNode):
     def on_activate(self, state):
         try:
             self.activate_device()
-        except DeviceError as exc:
+        except Exception as exc:  # as in on_configure
             self._fail(f"activation failed: {exc}", exc)
             return TransitionCallbackReturn.FAILURE
         self.homed = True

@@ -97,6 +97,11 @@ class LiftNode(DeviceNode):
                 self.set_busy(True)
                 # Shelves are numbered from 1 (lowest); the controller counts its switches from 0.
                 moved = self.driver.move_to_shelf(goal.shelf - 1, self.param("profile"))
+            if goal_handle.is_cancel_requested:  # the shelf gave up waiting: it will not pour
+                self.schedule.abandon(goal.shelf)
+                goal_handle.canceled()
+                return Result(error_code=Result.CANCELLED, error_msg=f"cancelled; the lift is at shelf {goal.shelf}",
+                              position_mm=moved.mm)
         except DeviceError as exc:
             self.schedule.abandon(goal.shelf)
             self.record_error(exc)

@@ -7,12 +7,15 @@ into the spoon until the target, retract, return to the lift position, wait for 
 The sequence itself is shelf_weigher_node.sequence (ROS-free); this file adapts it to ROS.
 """
 import threading
+import time
 
 import rclpy
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from action_msgs.msg import GoalStatus
+from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
+from dispense_common.errors import DeviceError
 from dispense_msgs.action import BringBowlToShelf, DispenseFromGallipot
 from dispense_msgs.msg import AxisState, WeightReading
 from dispense_msgs.srv import ReleaseBowl
@@ -26,6 +29,7 @@ from shelf_weigher_node.spoon import SpoonWatch
 Goal = DispenseFromGallipot.Goal
 Result = DispenseFromGallipot.Result
 Feedback = DispenseFromGallipot.Feedback
+LIFT_SERVER_WAIT_S = 10.0  # wall seconds for the lift's action server to appear
 
 
 class ShelfWeigherNode(DeviceNode):
@@ -76,7 +80,7 @@ class ShelfWeigherNode(DeviceNode):
         self._server = ActionServer(
             self, DispenseFromGallipot, "dispense_from_gallipot",
             execute_callback=self._execute, goal_callback=self._on_goal,
-            cancel_callback=self._on_cancel, callback_group=self._group)
+            cancel_callback=self.on_cancel_request, callback_group=self._group)
 
     def deactivate_device(self):
         if self._server is not None:
@@ -122,19 +126,25 @@ class ShelfWeigherNode(DeviceNode):
 
     # -- lift coordination (called from the sequence, in the action's thread) -----------
     def _bring_bowl(self, dose_id: str, prescription_id: str, cancel: threading.Event) -> None:
-        if not self._lift.wait_for_server(timeout_sec=10.0):
+        if not wait_for(self._lift.server_is_ready, LIFT_SERVER_WAIT_S, cancel):
+            if cancel.is_set():
+                raise SequenceError(Result.CANCELLED, "cancelled while waiting for the lift")
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift action server not available")
         goal = BringBowlToShelf.Goal(shelf=self.param("shelf"), prescription_id=prescription_id,
                                      dose_id=dose_id)
         handle = _wait(self._lift.send_goal_async(goal), self.param("lift_timeout_s"), cancel)
+        if handle is not None and handle.accepted:
+            wrapped = _wait(handle.get_result_async(), self.param("lift_timeout_s"), cancel)
+            if wrapped is None:
+                handle.cancel_goal_async()
+        if cancel.is_set():
+            raise SequenceError(Result.CANCELLED, "cancelled while waiting for the lift")
         if handle is None or not handle.accepted:
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift refused to bring the bowl")
-        wrapped = _wait(handle.get_result_async(), self.param("lift_timeout_s"), cancel)
         if wrapped is None:
-            handle.cancel_goal_async()
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift did not arrive in time")
-        if wrapped.result.error_code:
-            raise SequenceError(Result.LIFT_UNAVAILABLE, f"lift failed: {wrapped.result.error_msg}")
+        if wrapped.status != GoalStatus.STATUS_SUCCEEDED or wrapped.result.error_code:
+            raise SequenceError(Result.LIFT_UNAVAILABLE, f"lift failed: {wrapped.result.error_msg or 'no reason given'}")
 
     def _release_bowl(self, dose_id: str, medicine: str, grams: float) -> None:
         request = ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id, medicine=medicine,
@@ -151,12 +161,12 @@ class ShelfWeigherNode(DeviceNode):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _on_cancel(self, goal_handle):
-        return CancelResponse.ACCEPT
-
     def _execute(self, goal_handle):
+        with self.cancel_flag(goal_handle) as cancel:
+            return self._dispense(goal_handle, cancel)
+
+    def _dispense(self, goal_handle, cancel: threading.Event):
         goal = goal_handle.request
-        cancel = threading.Event()
         request = DispenseRequest(
             dose_id=goal.dose_id, prescription_id=goal.prescription_id, medicine=goal.medicine,
             medicine_code=goal.medicine_code, slot=goal.slot, expected_tag=goal.expected_tag,
@@ -165,17 +175,17 @@ class ShelfWeigherNode(DeviceNode):
             profile=goal.profile or self._param_str("profile"))
 
         def feedback(phase: int, name: str, grams: float):
-            if goal_handle.is_cancel_requested:
-                cancel.set()
             goal_handle.publish_feedback(Feedback(phase=phase, phase_name=name, grams=grams,
                                                   target_g=goal.target_g))
 
         with self._busy:  # one spoon, one goal at a time; later goals wait their turn
             self.set_busy(True)
-            outcome = self.sequence.run(request, feedback, cancel)
-            self.set_busy(False)
+            try:
+                outcome = self.sequence.run(request, feedback, cancel)
+            finally:
+                self.set_busy(False)
         if outcome.error_code:
-            self.record_error(RuntimeError(outcome.error_msg))
+            self.record_error(DeviceError(outcome.error_code, outcome.error_msg))
         result = Result(error_code=outcome.error_code, error_msg=outcome.error_msg,
                         measured_g=outcome.measured_g, discharge_time_s=outcome.discharge_time_s,
                         fine_from_s=outcome.fine_from_s,
@@ -188,6 +198,17 @@ class ShelfWeigherNode(DeviceNode):
         else:
             goal_handle.succeed()
         return result
+
+
+def wait_for(ready, timeout_s: float, cancel: threading.Event) -> bool:
+    """Poll ready() in this (action) thread until it holds (True), or timeout_s wall seconds pass
+    or cancel is set (False)."""
+    deadline = time.monotonic() + timeout_s
+    while not ready():
+        if time.monotonic() > deadline or cancel.is_set():
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def _wait(future, timeout_s: float, cancel: threading.Event | None):

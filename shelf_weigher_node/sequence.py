@@ -142,6 +142,11 @@ class DispenseSequence:
         except DeviceError as exc:
             out.error_code = exc.code if exc.code < 50 else DEVICE_FAULT
             out.error_msg = f"shelf {self.shelf}, {PHASE_NAMES[step.phase]}: {exc}"
+        except Exception as exc:  # a defect of ours, not the device's: still make it safe and answer
+            out.error_code = DEVICE_FAULT
+            out.error_msg = f"shelf {self.shelf}, {PHASE_NAMES[step.phase]}: internal error {exc!r}"
+            if self.log is not None:
+                self.log.error(out.error_msg)
         if out.error_code:
             step.make_safe()
         self.finished[req.dose_id] = out

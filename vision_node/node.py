@@ -127,7 +127,9 @@ class VisionNode(Node):
                 self._cv.notify_all()
 
     def _on_info(self, side, msg):
-        self._info[side] = msg
+        with self._cv:  # a request may be waiting for both sides' camera info along with the pair
+            self._info[side] = msg
+            self._cv.notify_all()
 
     def _fresh_pair(self):
         with self._cv:

@@ -84,6 +84,7 @@ class PowderRig:
         self.deliveries: list[dict] = []  # every ground-truth entry: spoon, bowl, spill
         self.outcomes: dict = {}  # dose_id -> the sequence's DispenseOutcome, last run
         self.hook = None
+        self.cancel = threading.Event()  # the goal in progress's cancel flag, for hooks to raise
         self.formulary = self.ledger = self.dispatcher = None
         self._open_master()
 
@@ -169,9 +170,10 @@ class PowderRig:
             dose_id=goal.dose_id, prescription_id=goal.prescription_id, medicine=goal.medicine,
             medicine_code=goal.medicine_code, slot=goal.slot, expected_tag=goal.expected_tag,
             target_g=goal.target_g, tolerance_g=goal.tolerance_g)
+        self.cancel = threading.Event()
         try:
             out = sequence.run(request, lambda phase, name, grams: self._at(goal.dose_id, phase, grams),
-                               threading.Event())
+                               self.cancel)
         finally:
             self._collect_truth()
         self.outcomes[goal.dose_id] = out

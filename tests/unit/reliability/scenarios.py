@@ -15,7 +15,8 @@ from typing import Callable
 from dispense_common import errors
 from dispense_common.ledger import OUTCOME_FAILED
 from master_node.dispatcher import DONE, FAILED
-from shelf_weigher_node.sequence import DEVICE_FAULT, OUTCOME_UNKNOWN, PHASE_DISCHARGING, PHASE_POURING
+from shelf_weigher_node.sequence import (DEVICE_FAULT, OUTCOME_UNKNOWN, PHASE_DISCHARGING, PHASE_MOVING,
+                                         PHASE_POURING, PHASE_RETRACTING)
 from tests.unit.reliability.rig import Killed, PowderRig, granules
 
 PID = "RX-FAULT"
@@ -221,6 +222,35 @@ def _node_killed_after_pour(rig):
     return in_bowl and codes(rig) == {ANGELICA: errors.DISCONNECTED, LILYTURF: 0, WOLFBERRY: 0}
 
 
+def _cancelled(rig, point, min_g=0.0):
+    """The first dose is cancelled at `point`: it ends CANCELLED with the platform in and the
+    guide back in front of the lift, and none of it in the bowl; powder weighed before the cancel
+    stays in the spoon, is named in the record, and keeps the shelf from the next dose."""
+    hook = rig.hook = _at(ANGELICA_DOSE, point, lambda: rig.cancel.set(), min_g=min_g)
+    rig.run()
+    fw = rig.firmwares["shelf_1"]
+    safe = rig.call(lambda: not fw.platform_extended() and fw.slot() == 0)
+    first = rig.ledger.records(PID)[0]
+    if min_g > 0:
+        return (safe and hook.fired and "left in the spoon" in first.error_text
+                and codes(rig) == {ANGELICA: errors.CANCELLED, LILYTURF: DEVICE_FAULT, WOLFBERRY: 0})
+    return safe and hook.fired and codes(rig) == {ANGELICA: errors.CANCELLED, LILYTURF: 0, WOLFBERRY: 0}
+
+
+def _defect_after_discharge(rig):
+    """A fault in the host's own code (not the device's) once the spoon is full: the dose still
+    ends as a failure that says so, with the mechanism made safe, not as an empty success."""
+    def defect():
+        raise RuntimeError("a defect")
+    rig.hook = _at(ANGELICA_DOSE, PHASE_RETRACTING, defect)
+    rig.run()
+    fw = rig.firmwares["shelf_1"]
+    safe = rig.call(lambda: not fw.platform_extended() and fw.slot() == 0)
+    first = rig.ledger.records(PID)[0]
+    return safe and "internal error" in first.error_text and codes(rig) == {
+        ANGELICA: DEVICE_FAULT, LILYTURF: DEVICE_FAULT, WOLFBERRY: 0}
+
+
 def _master_killed_mid_dose(rig):
     rig.step()  # one dose recorded; the other shelf's is in flight when the master dies
     resumed = rig.restart_master(finish_in_flight=True)
@@ -348,6 +378,12 @@ SCENARIOS = [
              _node_killed_waiting_for_pour),
     Scenario("shelf node killed after pouring", "dose FAILED (outcome unknown), in the bowl once",
              _node_killed_after_pour),
+    Scenario("cancelled moving to the gallipot", "CANCELLED; platform in, guide at the lift",
+             lambda rig: _cancelled(rig, PHASE_MOVING)),
+    Scenario("cancelled mid-discharge", "CANCELLED; safe; powder named and left in the spoon",
+             lambda rig: _cancelled(rig, PHASE_DISCHARGING, min_g=0.5)),
+    Scenario("host defect after the discharge", "DEVICE_FAULT naming the internal error; safe",
+             _defect_after_discharge),
     Scenario("master killed mid-dose", "resumed; each dose once; DONE", _master_killed_mid_dose),
     Scenario("stall while homing at start-up", "homed again; every dose within tolerance", _stall_while_homing),
     Scenario("master and shelf node killed together mid-discharge",

@@ -1,0 +1,60 @@
+"""Cancelling a dispense goal on a live shelf weigher node (its own process, on a simulated
+controller in process, no lift on the graph): the cancel reaches the work wherever it is, here
+waiting for a lift that does not come, and the shelf answers CANCELLED at once with the
+mechanism made safe and the spoon's powder named, instead of waiting out the lift."""
+import threading
+import time
+
+import pytest
+from action_msgs.msg import GoalStatus
+
+from dispense_msgs.action import DispenseFromGallipot
+from dispense_tools.action_client import ActionClient
+from shelf_weigher_node.node import LIFT_SERVER_WAIT_S
+from tests.ros_graph import graph_env, python_cmd, running, spinning_node, wait_until
+
+pytestmark = pytest.mark.timeout(120)
+Goal = DispenseFromGallipot.Goal
+Result = DispenseFromGallipot.Result
+
+
+def shelf_args(tmp):
+    return python_cmd("-m", "shelf_weigher_node.node", "--ros-args", "-r", "__ns:=/shelf_1",
+                      "--params-file", "config/params/shelf_1.yaml", "-p", "driver:=sim",
+                      "-p", "sim_config:=config/sim_cell.yaml", "-p", "sim_device:=shelf_1",
+                      "-p", f"state_dir:={tmp / 'state'}")
+
+
+def test_a_cancel_while_waiting_for_the_lift_ends_the_dose_at_once(tmp_path):
+    env = graph_env()
+    log = tmp_path / "shelf.log"
+    with open(log, "w") as out, running(shelf_args(tmp_path), env, lifetime_s=100, stdout=out, stderr=out), \
+            spinning_node("cancel_test", int(env["ROS_DOMAIN_ID"])) as node:
+        client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
+        assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
+        waiting = threading.Event()
+
+        def on_feedback(msg):
+            if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT:
+                waiting.set()
+
+        goal = Goal(dose_id="RX-CANCEL/0/0/0", prescription_id="RX-CANCEL", medicine="Chinese Angelica",
+                    medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
+        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
+        assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
+        handle = sent.result()
+        assert waiting.wait(60.0), log.read_text()[-2000:]
+
+        cancelled_at = time.monotonic()
+        handle.cancel_goal_async()
+        result = handle.get_result_async()
+        assert wait_until(result.done, 30.0), log.read_text()[-2000:]
+        answered_s = time.monotonic() - cancelled_at
+
+        # Not the lift's absence after LIFT_SERVER_WAIT_S: the cancel itself, within a second or two.
+        assert answered_s < LIFT_SERVER_WAIT_S / 2, (answered_s, result.result().result.error_msg)
+        assert result.result().status == GoalStatus.STATUS_CANCELED
+        answer = result.result().result
+        assert answer.error_code == Result.CANCELLED, answer.error_msg
+        assert "waiting for the lift" in answer.error_msg and "left in the spoon" in answer.error_msg, \
+            answer.error_msg
