@@ -17,6 +17,7 @@ unconfigured or faulted device too.
 import contextlib
 import pathlib
 import threading
+import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import CancelResponse
@@ -34,6 +35,9 @@ from dispense_tools.clock_thread import ClockThread
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 TELEMETRY = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+# How long a node that stops serving waits for its goals to make the mechanism safe: within the
+# launcher's 10 s between SIGTERM and SIGKILL (dispense_tools/launcher.py).
+GOAL_STOP_WAIT_S = 8.0
 
 
 class DeviceNode(LifecycleNode):
@@ -128,7 +132,28 @@ class DeviceNode(LifecycleNode):
                 self._cancels.setdefault(bytes(goal_handle.goal_id.uuid), threading.Event()).set()
         return CancelResponse.ACCEPT
 
+    def stop_goals(self, why: str) -> None:
+        """Before the device stops serving: raise the flag of every goal in progress and wait for
+        its work to make the mechanism safe and answer. A server destroyed under a running goal
+        would drop it unanswered, and a port closed under it would leave the mechanism wherever
+        it was (a platform out, a drawer open)."""
+        with self._lock:
+            flags = list(self._cancels.values())
+        if not flags:
+            return
+        self.get_logger().warning(f"{why}: stopping the {len(flags)} goal(s) in progress")
+        for flag in flags:
+            flag.set()
+        deadline = time.monotonic() + GOAL_STOP_WAIT_S
+        while time.monotonic() < deadline:
+            with self._lock:
+                if not self._cancels:
+                    return
+            time.sleep(0.05)
+        self.get_logger().error(f"{why}: goal(s) still in progress after {GOAL_STOP_WAIT_S:g} s")
+
     def destroy_node(self):
+        self.stop_goals("node stopping")
         self._close_backend()  # first: its reader thread publishes on this node
         self._clock_thread.close()
         if self.journal is not None:
@@ -206,6 +231,7 @@ class DeviceNode(LifecycleNode):
         return super().on_activate(state)
 
     def on_deactivate(self, state):
+        self.stop_goals("deactivating")
         try:
             self.deactivate_device()
         except DeviceError as exc:
@@ -220,6 +246,7 @@ class DeviceNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
+        self.stop_goals("shutting down")
         self._close_backend()
         return TransitionCallbackReturn.SUCCESS
 

@@ -58,3 +58,34 @@ def test_a_cancel_while_waiting_for_the_lift_ends_the_dose_at_once(tmp_path):
         assert answer.error_code == Result.CANCELLED, answer.error_msg
         assert "waiting for the lift" in answer.error_msg and "left in the spoon" in answer.error_msg, \
             answer.error_msg
+
+
+def test_deactivating_the_shelf_mid_dose_answers_the_goal_first(tmp_path):
+    """A shelf taken out of service (lifecycle deactivate) while a dose is in progress stops the
+    dose, makes the mechanism safe and answers the goal before its action server goes."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    env = graph_env()
+    log = tmp_path / "shelf.log"
+    with open(log, "w") as out, running(shelf_args(tmp_path), env, lifetime_s=100, stdout=out, stderr=out), \
+            spinning_node("deactivate_test", int(env["ROS_DOMAIN_ID"])) as node:
+        client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
+        change = node.create_client(ChangeState, "/shelf_1/shelf_weigher/change_state")
+        assert client.wait_for_server(timeout_sec=30.0) and change.wait_for_service(timeout_sec=30.0), \
+            log.read_text()[-2000:]
+        waiting = threading.Event()
+        goal = Goal(dose_id="RX-OFF/0/0/0", prescription_id="RX-OFF", medicine="Chinese Angelica",
+                    medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
+        sent = client.send_goal_async(goal, feedback_callback=lambda msg: waiting.set()
+                                      if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT else None)
+        assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
+        result = sent.result().get_result_async()
+        assert waiting.wait(60.0), log.read_text()[-2000:]
+
+        transition = change.call_async(ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
+        assert wait_until(result.done, 30.0), "the goal was dropped unanswered: " + log.read_text()[-2000:]
+        assert wait_until(transition.done, 30.0) and transition.result().success, log.read_text()[-2000:]
+        answer = result.result().result
+        assert result.result().status == GoalStatus.STATUS_ABORTED
+        assert answer.error_code == Result.CANCELLED and "left in the spoon" in answer.error_msg, answer.error_msg
