@@ -74,6 +74,9 @@ class DeviceNode(LifecycleNode):
         self.last_error = ""
         self.last_error_code = 0
         self._lock = threading.Lock()
+        # state and last error change from action threads and from the driver's reader thread
+        # (a shelf's spoon watch); each change and the status it publishes go together
+        self._state_lock = threading.RLock()
         self._cancels: dict[bytes, threading.Event] = {}  # goal id -> its work's cancel flag
         self._clock_thread = ClockThread(self)  # device nodes spin a MultiThreadedExecutor
         self._status_pub = self.create_publisher(DeviceStatus, "status", LATCHED)
@@ -274,15 +277,17 @@ class DeviceNode(LifecycleNode):
         return self.param("port") if self.param("driver") == "serial" else "in-process simulation"
 
     def set_busy(self, busy: bool) -> None:
-        if self.state not in (DeviceStatus.FAULT, DeviceStatus.ESTOP):
-            self.state = DeviceStatus.BUSY if busy else DeviceStatus.IDLE
-        self._publish_status()
+        with self._state_lock:
+            if self.state not in (DeviceStatus.FAULT, DeviceStatus.ESTOP):
+                self.state = DeviceStatus.BUSY if busy else DeviceStatus.IDLE
+            self._publish_status()
 
     def record_error(self, exc: Exception) -> None:
         """Remember a device error for status and diagnostics; the device stays usable."""
-        self.last_error = str(exc)
-        self.last_error_code = getattr(exc, "code", errors.INTERNAL)
-        self._publish_status()
+        with self._state_lock:
+            self.last_error = str(exc)
+            self.last_error_code = getattr(exc, "code", errors.INTERNAL)
+            self._publish_status()
 
     def raise_fault(self, code: int, text: str) -> None:
         """A condition of the device that needs a person: FAULT, until clear_fault."""
@@ -290,18 +295,20 @@ class DeviceNode(LifecycleNode):
 
     def clear_fault(self, text: str) -> None:
         """The condition raise_fault reported is mended (text: how it was seen to be)."""
-        if self.state == DeviceStatus.FAULT:
-            self.get_logger().info(text)
-            self.state = DeviceStatus.IDLE
-            self.last_error, self.last_error_code = "", 0
-            self._publish_status()
+        with self._state_lock:
+            if self.state == DeviceStatus.FAULT:
+                self.get_logger().info(text)
+                self.state = DeviceStatus.IDLE
+                self.last_error, self.last_error_code = "", 0
+                self._publish_status()
 
     def _fail(self, text: str, exc: Exception) -> None:
         self.get_logger().error(text)
-        self.last_error = text
-        self.last_error_code = getattr(exc, "code", errors.INTERNAL)
-        self.state = DeviceStatus.FAULT
-        self._publish_status()
+        with self._state_lock:
+            self.last_error = text
+            self.last_error_code = getattr(exc, "code", errors.INTERNAL)
+            self.state = DeviceStatus.FAULT
+            self._publish_status()
 
     def _publish_status(self):
         msg = DeviceStatus()
