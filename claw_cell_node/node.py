@@ -4,14 +4,14 @@ One goal is one herb into one packet (herb paper Fig. 5): on the herb's first pa
 drawer's tag and open the drawer; grasp with the width the herb's calibration gives, weigh,
 correct (grasp more, or take back a quantity proportional to the excess) until the pan is
 within the threshold, pour into the packet; on the last packet put back what the claw still
-holds and close the drawer. The vision node finds each grasp point. The loop itself is
-claw_cell_node.retrieval and the mechanism adapter claw_cell_node.cell (both ROS-free).
+holds and close the drawer. The vision node finds each grasp point. The packet's work is
+claw_cell_node.packets, its loop claw_cell_node.retrieval and the mechanism adapter
+claw_cell_node.cell (all ROS-free).
 
 The claw width model of each herb starts from the stored calibration (the master's database,
 else the shipped calibration file of the §3.1 experiment) and, with the method "ours", is
 refined with every grasp and stored back in the master's database after the herb's last packet.
 """
-import dataclasses
 import json
 import pathlib
 import threading
@@ -24,11 +24,11 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 from claw_cell_node import calibration
-from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, DriverClawCell
 from claw_cell_node.driver import ClawDriver
-from claw_cell_node.retrieval import OURS, PAPER, HerbResult, Scan, fill_packet
+from claw_cell_node.packets import PacketFiller, PacketRequest
+from claw_cell_node.retrieval import Scan
 from dispense_common import errors, signing
-from dispense_common.errors import DeviceError, FirmwareError
+from dispense_common.errors import DeviceError
 from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import ClawCalibration, WeightReading
 from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibration
@@ -43,19 +43,6 @@ PHASES = {Goal.PHASE_OPENING_DRAWER: "opening drawer", Goal.PHASE_CHECKING_TAG: 
           Goal.PHASE_GRASPING: "grasping", Goal.PHASE_POURING: "pouring",
           Goal.PHASE_CLOSING_DRAWER: "closing drawer"}
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-# assumption: the pan's reading drifts well under half a gram between packets (TAL220 + HX711),
-# so more than that is herb a failed packet left behind.
-PAN_EMPTY_G = 0.5
-
-
-@dataclasses.dataclass
-class _Herb:
-    drawer: str
-    cell: DriverClawCell
-    result: HerbResult
-    carried: bool = False  # the claw holds what it took back from the last pan
-
-
 class ClawCellNode(DeviceNode):
     device_kind = "claw cell"
 
@@ -85,9 +72,9 @@ class ClawCellNode(DeviceNode):
         self._server = None
         self._busy = threading.Lock()
         self.models: dict[str, calibration.WidthModel] = {}
-        self._herb: _Herb | None = None  # the herb in progress, its drawer open
-        self._finished: dict[str, Result] = {}
         self.open_journal()
+        self.packets = PacketFiller(None, self._locate, self.slots, self.journal, self._model, self._store_model,
+                                    lambda level, text: getattr(self.get_logger(), level)(text))
         self.watch_stock(drawer_prefix(self.get_namespace()))
 
     # -- DeviceNode ---------------------------------------------------------------------
@@ -95,6 +82,7 @@ class ClawCellNode(DeviceNode):
         return ClawDriver(backend)
 
     def activate_device(self):
+        self.packets.driver = self.driver  # the driver of this configuration
         self.driver.set_telemetry(self.param("telemetry_hz"), self.param("idle_telemetry_hz"))
         self.driver.home()
         self._server = ActionServer(
@@ -118,7 +106,7 @@ class ClawCellNode(DeviceNode):
             self._weight_pub.publish(msg)
 
     def diagnostic_values(self):
-        herb = self._herb  # once: an action thread may end the herb meanwhile
+        herb = self.packets.herb  # once: an action thread may end the herb meanwhile
         return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none"}
 
     # -- calibration --------------------------------------------------------------------
@@ -142,10 +130,7 @@ class ClawCellNode(DeviceNode):
                                                    f"unusable: {exc}") from exc
         return self.models[code]
 
-    def _store_model(self, code: str) -> None:
-        model = self.models.get(code)
-        if model is None:
-            return
+    def _store_model(self, code: str, model: calibration.WidthModel) -> None:
         cal = ClawCalibration(herb=code, method=model.method, r_squared=float(model.r2 or 0.0),
                               params_json=json.dumps(model.to_dict()))
         signer = self.param("signer_id")
@@ -196,102 +181,19 @@ class ClawCellNode(DeviceNode):
         return result
 
     def _fill(self, goal, goal_handle, cancel: threading.Event) -> Result:
-        if goal.dose_id in self._finished:  # a resent goal: answer, never dispense twice
-            return self._finished[goal.dose_id]
-        if goal.dose_id in self.journal:
-            return Result(error_code=Result.OUTCOME_UNKNOWN, error_msg=(
-                f"{goal.dose_id} was started before the claw cell's node restarted; whether it "
-                "reached the packet is unknown, so it is not dispensed again: check the packet"))
-        method = goal.method or self.param("method")
-        start_t = self._status_t()
+        request = PacketRequest(
+            dose_id=goal.dose_id, herb=goal.herb, herb_code=goal.herb_code, drawer=goal.drawer,
+            expected_tag=goal.expected_tag, target_g=goal.target_g, threshold_g=goal.threshold_g,
+            packet_index=goal.packet_index, first_packet=goal.first_packet, last_packet=goal.last_packet,
+            method=goal.method or self.param("method"))
 
         def feedback(phase, grasps=0, grams=0.0):
             goal_handle.publish_feedback(Feedback(phase=phase, phase_name=PHASES.get(phase, ""), grasps=grasps,
                                                   grams=grams, target_g=goal.target_g))
 
-        result = Result()
-        try:
-            if method not in calibration.METHODS or goal.drawer not in self.slots or not goal.target_g > 0:
-                raise DeviceError(Result.INVALID_GOAL, f"goal for {goal.drawer!r} (method {method!r}, "
-                                                       f"{goal.target_g} g) is not one this cell can serve")
-            model = self._model(goal.herb_code, method)
-            self.journal.start(goal.dose_id)
-            ours = method == "ours"
-            strategy = OURS if ours else PAPER
-            # The goal's threshold is what the pharmacy accepts; ours aims tighter inside it.
-            strategy = dataclasses.replace(strategy, threshold_g=min(goal.threshold_g, strategy.threshold_g)
-                                           if ours else goal.threshold_g)
-            if goal.first_packet or self._herb is None or self._herb.drawer != goal.drawer:
-                self._check_pan_empty(goal)
-                feedback(Goal.PHASE_CHECKING_TAG)
-                tag = self.driver.read_tag(goal.drawer)
-                result.container_tag = tag
-                if goal.expected_tag and tag != goal.expected_tag:
-                    raise DeviceError(errors.TAG_MISMATCH, f"{goal.drawer}: expected drawer tag "
-                                                           f"{goal.expected_tag!r} ({goal.herb}), found {tag!r}")
-                # One cell adapter per herb: it remembers where the claw has closed in this drawer.
-                cell = DriverClawCell(self.driver, self._locate, self.slots, OUR_MOTION if ours else PAPER_MOTION)
-                self._herb = _Herb(goal.drawer, cell, HerbResult(goal.drawer))
-                feedback(Goal.PHASE_OPENING_DRAWER)
-                cell.cancel = cancel
-                cell.open_drawer(goal.drawer)
-            herb = self._herb
-            cell, cell.cancel = herb.cell, cancel
-            feedback(Goal.PHASE_GRASPING)
-            packet, herb.carried = fill_packet(cell, herb.drawer, goal.target_g, goal.packet_index, model, strategy,
-                                               goal.dose_id, herb.carried, goal.last_packet, herb.result)
-            cell.settle_all()
-            feedback(Goal.PHASE_POURING, packet.grasps, packet.reading_g)
-            result.measured_g = packet.reading_g
-            result.grasps = packet.grasps
-            if goal.last_packet:
-                feedback(Goal.PHASE_CLOSING_DRAWER, packet.grasps, packet.reading_g)
-                if herb.carried:
-                    cell.return_to(herb.drawer)
-                cell.close_drawer(herb.drawer)
-                self._herb = None
-                if ours:
-                    self._store_model(goal.herb_code)
-        except (DeviceError, FirmwareError) as exc:
-            code = exc.code if exc.code < 50 or exc.code in (Result.VISION_FAILED, Result.INVALID_GOAL) \
-                else Result.DEVICE_FAULT
-            result.error_code = code
-            result.error_msg = f"claw cell, {goal.herb} packet {goal.packet_index}: {exc}"
-            self._make_safe(goal)
-        except Exception as exc:  # a defect of ours, not the device's: still make it safe and answer
-            result.error_code = Result.DEVICE_FAULT
-            result.error_msg = f"claw cell, {goal.herb} packet {goal.packet_index}: internal error {exc!r}"
-            self.get_logger().error(result.error_msg)
-            self._make_safe(goal)
-        result.device_time_s = max(0.0, self._status_t() - start_t)
-        self._finished[goal.dose_id] = result
-        return result
-
-    def _check_pan_empty(self, goal) -> None:
-        # What a failed packet left on the pan must not go into another herb's packet.
-        left = self.driver.weigh().grams
-        if left > PAN_EMPTY_G:
-            raise DeviceError(Result.DEVICE_FAULT, f"the pan still holds {left:.1f} g left by an earlier "
-                                                   f"failure; empty it before dispensing {goal.herb}")
-
-    def _status_t(self) -> float:
-        try:
-            return self.driver.status().t
-        except DeviceError:
-            return 0.0
-
-    def _make_safe(self, goal) -> None:
-        """After a failure: put back what the claw holds and close the drawer."""
-        if self._herb is None:
-            return
-        drawer = self._herb.drawer
-        self._herb = None
-        for step in (lambda: self.driver.return_to_drawer(drawer), lambda: self.driver.close_drawer(drawer)):
-            try:
-                step()
-            except DeviceError as exc:
-                self.get_logger().error(f"making the claw cell safe after {goal.dose_id}: {exc}")
-
+        out = self.packets.fill(request, cancel, feedback)
+        return Result(error_code=out.error_code, error_msg=out.error_msg, measured_g=out.measured_g,
+                      grasps=out.grasps, device_time_s=out.device_time_s, container_tag=out.container_tag)
 
 def drawer_prefix(namespace: str) -> str:
     """What the ids of this cell's drawers start with in the formulary (master_node.formulary):

@@ -1,0 +1,170 @@
+"""One herb into one packet, as the claw cell node's action fill_packet_with_herb serves it. Pure:
+no ROS; the node adapts goals, results and its calibration services to it.
+
+On a herb's first packet (or another drawer than the one open): check the pan is empty, read the
+drawer's tag, open the drawer. Then the retrieval loop (claw_cell_node.retrieval) fills the
+packet. On the herb's last packet: put back what the claw still holds, close the drawer, and
+store the herb's refined calibration. After any failure or a cancel: put back what the claw
+holds and close the drawer. A dose id already answered is answered again, never dispensed
+twice; one the journal says was started before the node restarted is refused as of unknown
+outcome.
+"""
+import dataclasses
+import threading
+from typing import Callable
+
+from claw_cell_node import calibration
+from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, DriverClawCell, Locate
+from claw_cell_node.retrieval import OURS, PAPER, HerbResult, fill_packet
+from dispense_common import errors
+from dispense_common.errors import DeviceError, FirmwareError
+
+# The action's result codes beyond the controller's (dispense_msgs/action/FillPacketWithHerb).
+DEVICE_FAULT, INVALID_GOAL, VISION_FAILED, OUTCOME_UNKNOWN = 50, 53, 54, 55
+# Its feedback phases that this module reports.
+PHASE_OPENING_DRAWER, PHASE_CHECKING_TAG, PHASE_GRASPING, PHASE_POURING, PHASE_CLOSING_DRAWER = 0, 1, 3, 6, 8
+# assumption: the pan's reading drifts well under half a gram between packets (TAL220 + HX711),
+# so more than that is herb a failed packet left behind.
+PAN_EMPTY_G = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class PacketRequest:
+    dose_id: str
+    herb: str  # the medicine's name, for messages
+    herb_code: str
+    drawer: str
+    expected_tag: str
+    target_g: float
+    threshold_g: float
+    packet_index: int
+    first_packet: bool
+    last_packet: bool
+    method: str  # claw calibration: one of calibration.METHODS
+
+
+@dataclasses.dataclass
+class PacketOutcome:
+    error_code: int = 0
+    error_msg: str = ""
+    measured_g: float = 0.0
+    grasps: int = 0
+    device_time_s: float = 0.0
+    container_tag: str = ""
+
+
+@dataclasses.dataclass
+class _Herb:
+    drawer: str
+    cell: DriverClawCell
+    result: HerbResult
+    carried: bool = False  # the claw holds what it took back from the last pan
+
+
+class PacketFiller:
+    """The claw cell's packets over its driver. `model_for(herb_code, method)` gives the herb's
+    width model (raising DeviceError when it has none), `store_model(herb_code, model)` keeps a
+    refined one; `journal` is the node's dose journal; `log(level, text)` its logger."""
+
+    def __init__(self, driver, locate: Locate, slots: dict, journal, model_for: Callable,
+                 store_model: Callable, log: Callable[[str, str], None]):
+        self.driver = driver
+        self.locate = locate
+        self.slots = slots
+        self.journal = journal
+        self.model_for = model_for
+        self.store_model = store_model
+        self.log = log
+        self.herb: _Herb | None = None  # the herb in progress, its drawer open
+        self._finished: dict[str, PacketOutcome] = {}
+
+    def fill(self, req: PacketRequest, cancel: threading.Event,
+             feedback: Callable[..., None] = lambda phase, grasps=0, grams=0.0: None) -> PacketOutcome:
+        if req.dose_id in self._finished:  # a resent goal: answer, never dispense twice
+            return self._finished[req.dose_id]
+        if req.dose_id in self.journal:
+            return PacketOutcome(error_code=OUTCOME_UNKNOWN, error_msg=(
+                f"{req.dose_id} was started before the claw cell's node restarted; whether it "
+                "reached the packet is unknown, so it is not dispensed again: check the packet"))
+        start_t = self._status_t()
+        out = PacketOutcome()
+        try:
+            if req.method not in calibration.METHODS or req.drawer not in self.slots or not req.target_g > 0:
+                raise DeviceError(INVALID_GOAL, f"goal for {req.drawer!r} (method {req.method!r}, "
+                                                f"{req.target_g} g) is not one this cell can serve")
+            model = self.model_for(req.herb_code, req.method)
+            self.journal.start(req.dose_id)
+            ours = req.method == "ours"
+            strategy = OURS if ours else PAPER
+            # The goal's threshold is what the pharmacy accepts; ours aims tighter inside it.
+            strategy = dataclasses.replace(strategy, threshold_g=min(req.threshold_g, strategy.threshold_g)
+                                           if ours else req.threshold_g)
+            if req.first_packet or self.herb is None or self.herb.drawer != req.drawer:
+                self._check_pan_empty(req)
+                feedback(PHASE_CHECKING_TAG)
+                tag = self.driver.read_tag(req.drawer)
+                out.container_tag = tag
+                if req.expected_tag and tag != req.expected_tag:
+                    raise DeviceError(errors.TAG_MISMATCH, f"{req.drawer}: expected drawer tag "
+                                                           f"{req.expected_tag!r} ({req.herb}), found {tag!r}")
+                # One cell adapter per herb: it remembers where the claw has closed in this drawer.
+                cell = DriverClawCell(self.driver, self.locate, self.slots, OUR_MOTION if ours else PAPER_MOTION)
+                self.herb = _Herb(req.drawer, cell, HerbResult(req.drawer))
+                feedback(PHASE_OPENING_DRAWER)
+                cell.cancel = cancel
+                cell.open_drawer(req.drawer)
+            herb = self.herb
+            cell, cell.cancel = herb.cell, cancel
+            feedback(PHASE_GRASPING)
+            packet, herb.carried = fill_packet(cell, herb.drawer, req.target_g, req.packet_index, model, strategy,
+                                               req.dose_id, herb.carried, req.last_packet, herb.result)
+            cell.settle_all()
+            feedback(PHASE_POURING, packet.grasps, packet.reading_g)
+            out.measured_g = packet.reading_g
+            out.grasps = packet.grasps
+            if req.last_packet:
+                feedback(PHASE_CLOSING_DRAWER, packet.grasps, packet.reading_g)
+                if herb.carried:
+                    cell.return_to(herb.drawer)
+                cell.close_drawer(herb.drawer)
+                self.herb = None
+                if ours:
+                    self.store_model(req.herb_code, model)
+        except (DeviceError, FirmwareError) as exc:
+            out.error_code = exc.code if exc.code < DEVICE_FAULT or exc.code in (VISION_FAILED, INVALID_GOAL) \
+                else DEVICE_FAULT
+            out.error_msg = f"claw cell, {req.herb} packet {req.packet_index}: {exc}"
+            self._make_safe(req)
+        except Exception as exc:  # a defect of ours, not the device's: still make it safe and answer
+            out.error_code = DEVICE_FAULT
+            out.error_msg = f"claw cell, {req.herb} packet {req.packet_index}: internal error {exc!r}"
+            self.log("error", out.error_msg)
+            self._make_safe(req)
+        out.device_time_s = max(0.0, self._status_t() - start_t)
+        self._finished[req.dose_id] = out
+        return out
+
+    def _check_pan_empty(self, req: PacketRequest) -> None:
+        # What a failed packet left on the pan must not go into another herb's packet.
+        left = self.driver.weigh().grams
+        if left > PAN_EMPTY_G:
+            raise DeviceError(DEVICE_FAULT, f"the pan still holds {left:.1f} g left by an earlier "
+                                            f"failure; empty it before dispensing {req.herb}")
+
+    def _status_t(self) -> float:
+        try:
+            return self.driver.status().t
+        except DeviceError:
+            return 0.0
+
+    def _make_safe(self, req: PacketRequest) -> None:
+        """After a failure: put back what the claw holds and close the drawer."""
+        if self.herb is None:
+            return
+        drawer = self.herb.drawer
+        self.herb = None
+        for step in (lambda: self.driver.return_to_drawer(drawer), lambda: self.driver.close_drawer(drawer)):
+            try:
+                step()
+            except DeviceError as exc:
+                self.log("error", f"making the claw cell safe after {req.dose_id}: {exc}")

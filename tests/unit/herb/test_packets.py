@@ -1,0 +1,146 @@
+"""PacketFiller, the claw cell's packets over its driver, on the simulated claw controller in
+process: a herb's packets filled and its drawer closed after the last, and each way a packet
+refuses or stops (wrong tag, herb left on the pan, a cancel, a defect, a resent or restarted
+dose), each leaving the claw empty and the drawer closed."""
+import json
+import threading
+
+import pytest
+
+from claw_cell_node import calibration, packets
+from claw_cell_node.driver import ClawDriver
+from claw_cell_node.packets import PacketFiller, PacketRequest
+from claw_cell_node.retrieval import Scan
+from dispense_common import errors
+from dispense_common.device import SimBackend
+from dispense_common.journal import DoseJournal
+from dispense_msgs.action import FillPacketWithHerb
+from sim_hardware.claw_firmware import ClawFirmware, default_drawers
+
+SHIPPED = json.loads(open("config/claw_calibration.json").read())
+DRAWER = default_drawers()[0]  # d0: Dwarf Lilyturf Tuber
+CODE = "MAIDONG"
+SLOTS = {d["id"]: d["slot"] for d in default_drawers()}
+
+
+def locate(drawer, width_mm, xyz, joints, candidates, avoid_xy):
+    return Scan(70.0, 85.0, 1.0, 25.0)  # the middle of a full drawer
+
+
+def request(n, **changes):
+    fields = dict(dose_id=f"RX-1/0/{n}/0", herb="Dwarf Lilyturf Tuber", herb_code=CODE, drawer="d0",
+                  expected_tag=DRAWER["tag"], target_g=9.4, threshold_g=2.0, packet_index=n,
+                  first_packet=n == 0, last_packet=n == 1, method="least_squares")
+    return PacketRequest(**{**fields, **changes})
+
+
+@pytest.fixture
+def cell(tmp_path):
+    driver = ClawDriver(SimBackend(ClawFirmware(seed=3)))
+    driver.open()
+    driver.home()
+    driver.tare()
+    stored, logged = [], []
+
+    def model_for(code, method):
+        return calibration.model_from_dict(SHIPPED[code][method])
+    filler = PacketFiller(driver, locate, SLOTS, DoseJournal(tmp_path / "claw.doses"), model_for,
+                          lambda code, model: stored.append(code), lambda level, text: logged.append((level, text)))
+    yield filler, driver, stored, logged
+    driver.close()
+
+
+def assert_safe(driver):
+    status = driver.status()
+    assert status.open == "-" and status.holding == 0
+
+
+def test_a_herbs_packets_are_filled_and_its_drawer_closed_after_the_last(cell):
+    filler, driver, stored, _ = cell
+    first = filler.fill(request(0), threading.Event())
+    assert first.error_code == 0 and abs(first.measured_g - 9.4) <= 2.0 and first.grasps >= 1
+    assert first.container_tag == DRAWER["tag"] and driver.status().open == "d0"
+    last = filler.fill(request(1), threading.Event())
+    assert last.error_code == 0 and abs(last.measured_g - 9.4) <= 2.0
+    assert_safe(driver)
+    assert filler.herb is None and stored == []  # only "ours" refines and stores its model
+
+
+def test_the_refined_model_of_ours_is_stored_after_the_herbs_last_packet(cell):
+    filler, _, stored, _ = cell
+    for n in (0, 1):
+        assert filler.fill(request(n, method="ours", threshold_g=0.8), threading.Event()).error_code == 0
+    assert stored == [CODE]
+
+
+def test_a_wrong_drawer_tag_is_refused_before_the_drawer_opens(cell):
+    filler, driver, _, _ = cell
+    out = filler.fill(request(0, expected_tag="TAG-other"), threading.Event())
+    assert out.error_code == errors.TAG_MISMATCH and "TAG-other" in out.error_msg and DRAWER["tag"] in out.error_msg
+    assert_safe(driver)
+
+
+def test_herb_left_on_the_pan_keeps_it_from_another_packet(cell):
+    filler, driver, _, _ = cell
+    driver.open_drawer("d0")
+    driver.grasp("d0", 70.0, 85.0, 60.0)
+    driver.place()
+    driver.close_drawer("d0")
+    out = filler.fill(request(0), threading.Event())
+    assert out.error_code == packets.DEVICE_FAULT and "the pan still holds" in out.error_msg
+    assert driver.status().open == "-"
+
+
+def test_a_cancel_puts_back_what_the_claw_holds_and_closes_the_drawer(cell):
+    filler, driver, _, _ = cell
+    cancel = threading.Event()
+
+    def feedback(phase, grasps=0, grams=0.0):
+        if phase == packets.PHASE_GRASPING:
+            cancel.set()
+    out = filler.fill(request(0), cancel, feedback)
+    assert out.error_code == errors.CANCELLED, out.error_msg
+    assert_safe(driver)
+    assert filler.herb is None
+
+
+def test_a_defect_ends_the_packet_as_a_fault_that_says_so_and_leaves_the_cell_safe(cell):
+    filler, driver, _, logged = cell
+
+    class Broken(calibration.LeastSquares):
+        def width_for(self, grams, features=None):
+            raise ZeroDivisionError("a defect")
+    filler.model_for = lambda code, method: Broken(1.0, 1.0)
+    out = filler.fill(request(0), threading.Event())
+    assert out.error_code == packets.DEVICE_FAULT and "internal error" in out.error_msg
+    assert logged and logged[0][0] == "error"
+    assert_safe(driver)
+
+
+def test_a_resent_dose_is_answered_again_and_a_restarted_one_refused(cell, tmp_path):
+    filler, driver, _, _ = cell
+    first = filler.fill(request(0, last_packet=True), threading.Event())
+    t = driver.status().t
+    assert filler.fill(request(0, last_packet=True), threading.Event()) is first  # nothing moved again
+    assert driver.status().t == t
+    restarted = PacketFiller(driver, locate, SLOTS, DoseJournal(tmp_path / "claw.doses"),
+                             filler.model_for, filler.store_model, filler.log)
+    out = restarted.fill(request(0, last_packet=True), threading.Event())
+    assert out.error_code == packets.OUTCOME_UNKNOWN and "check the packet" in out.error_msg
+
+
+def test_a_goal_this_cell_cannot_serve_is_refused_without_moving(cell):
+    filler, driver, _, _ = cell
+    for bad in (request(0, drawer="d9"), request(0, method="guess"), request(0, target_g=0.0)):
+        assert filler.fill(bad, threading.Event()).error_code == packets.INVALID_GOAL
+    assert driver.status().open == "-"
+
+
+def test_result_codes_are_the_actions():
+    Result = FillPacketWithHerb.Result
+    assert (packets.DEVICE_FAULT, packets.INVALID_GOAL, packets.VISION_FAILED, packets.OUTCOME_UNKNOWN) == \
+        (Result.DEVICE_FAULT, Result.INVALID_GOAL, Result.VISION_FAILED, Result.OUTCOME_UNKNOWN)
+    Goal = FillPacketWithHerb.Goal
+    assert (packets.PHASE_OPENING_DRAWER, packets.PHASE_CHECKING_TAG, packets.PHASE_GRASPING, packets.PHASE_POURING,
+            packets.PHASE_CLOSING_DRAWER) == (Goal.PHASE_OPENING_DRAWER, Goal.PHASE_CHECKING_TAG,
+                                              Goal.PHASE_GRASPING, Goal.PHASE_POURING, Goal.PHASE_CLOSING_DRAWER)
