@@ -21,6 +21,7 @@ import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import CancelResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -84,7 +85,10 @@ class DeviceNode(LifecycleNode):
                                                            self.param("diagnostics_period_s"))
         self._publish_status()
         if self.param("autostart"):
-            self._autostart_timer = self.create_timer(0.01, self._autostart)
+            # Homing can take many seconds on a real machine: in a group of its own, so the
+            # diagnostics, /inventory and the lifecycle services go on answering meanwhile.
+            self._autostart_timer = self.create_timer(0.01, self._autostart,
+                                                      callback_group=MutuallyExclusiveCallbackGroup())
 
     # -- parameters ---------------------------------------------------------------------
     def _declare(self, name, default, description):
