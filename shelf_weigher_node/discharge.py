@@ -9,7 +9,8 @@ the node chooses one and its parameters per dose, and keeps the InflightLearner.
   reading reaches the target, then stop.
 - CoarseFine: ours, as industrial batch weighers do it: fast until a learned cut-off before the
   target, slow until the target less the learned in-flight mass, motor off until the reading
-  is stable, then short top-up bursts while short.
+  is stable, then short top-up bursts while short. A dose under SMALL_DOSE_G runs at
+  SMALL_DOSE_HZ throughout.
 """
 import math
 from collections import deque
@@ -151,6 +152,15 @@ class CoarseFine:
     """
 
     name = "coarse_fine"
+    # A dose smaller than what the pipe holds of the fine stream, plus the first tenth of a
+    # second of the coarse one, is overdosed by the pipe's contents landing after the stop
+    # (0.3 g doses ended 0.52-0.71 g in the pharmacy benchmark, docs/performance.md). Under a
+    # gram the whole dose runs at a slow rate, so the pipe holds little at the stop: 0.3 g doses
+    # of the reference powder (12 over seeds 11, 0, 1, 2, dosed as bench.powder doses) came out
+    # +0.055 g on average and +0.155 g at worst at 25 Hz, +0.031 g and +0.062 g at 12.5 Hz, in
+    # 2.5 s more. Such a dose says so in its report (`small`); the learner, whose figures are
+    # the coarse stream's, leaves it out.
+    SMALL_DOSE_G, SMALL_DOSE_HZ = 1.0, 12.5
     RESUME_G = 0.1  # a fine phase this much further short than fine_g goes back to coarse
     COARSE_WINDOW_S = 2.0  # long enough to average over the clumps of a sticky powder
     MIN_BURST_S, MAX_BURST_S = 0.2, 2.0
@@ -160,6 +170,9 @@ class CoarseFine:
                  fresh_g_per_s: float = 1.5, settle_s: float = 0.3, tolerance_g: float = 0.03,
                  max_topups: int = 4, window_s: float = 0.6, band_g: float = 0.02):
         self.target_g = target_g
+        self.small = target_g < self.SMALL_DOSE_G
+        if self.small:
+            coarse_hz = fine_hz = min(fine_hz, self.SMALL_DOSE_HZ)
         self.coarse_hz, self.fine_hz = coarse_hz, fine_hz
         self.fine_g, self.lead_s, self.inflight_s = fine_g, lead_s, inflight_s
         self._release_g_per_s = fresh_g_per_s
@@ -312,7 +325,7 @@ class CoarseFine:
         return {"cut_s": self._t_cut, "stop_s": self.stop_s, "stop_g": self.stop_g,
                 "first_settled_g": self.first_settled_g, "fresh_g_per_s": self.fresh_seen_g_per_s,
                 "coarse_g_per_s": self.coarse_g_per_s, "fine_g_per_s": self.fine_g_per_s,
-                "lead_seen_s": self.lead_seen_s, "topups": self.topups}
+                "lead_seen_s": self.lead_seen_s, "topups": self.topups, "small": int(self.small)}
 
 
 CONTROLLERS = {ConstantSpeed.name: ConstantSpeed, CoarseFine.name: CoarseFine}
@@ -340,7 +353,10 @@ class InflightLearner:
 
     def update(self, powder: str, report: dict) -> dict:
         """Learn from one CoarseFine report (values as numbers or wire strings; other fields of a
-        DOSE reply are ignored). Returns the powder's new parameters."""
+        DOSE reply are ignored; a small dose, run slow throughout, teaches nothing of the coarse
+        stream). Returns the powder's new parameters."""
+        if str(report.get("small", "0")) == "1":
+            return self.params(powder)
         r = {key: float(report.get(key, math.nan)) for key in ("lead_seen_s", "fine_g_per_s", "stop_g",
                                                                "first_settled_g", "fresh_g_per_s")}
         current = self.params(powder)

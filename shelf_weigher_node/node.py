@@ -144,7 +144,8 @@ class ShelfWeigherNode(DeviceNode):
         if wrapped is None:
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift did not arrive in time")
         if wrapped.status != GoalStatus.STATUS_SUCCEEDED or wrapped.result.error_code:
-            raise SequenceError(Result.LIFT_UNAVAILABLE, f"lift failed: {wrapped.result.error_msg or 'no reason given'}")
+            raise SequenceError(Result.LIFT_UNAVAILABLE,
+                                f"lift failed: {wrapped.result.error_msg or 'no reason given'}")
 
     def _release_bowl(self, dose_id: str, medicine: str, grams: float) -> None:
         request = ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id, medicine=medicine,

@@ -152,6 +152,22 @@ def test_small_doses_get_faster_once_the_powder_is_learned(seed):
     assert times[-1] < 0.95 * times[0]
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_a_dose_under_a_gram_runs_slow_and_the_pipe_does_not_overdose_it(seed):
+    learned = InflightLearner()
+    learned.update("reference", {"lead_seen_s": 1.7, "fresh_g_per_s": 1.3})
+    c = CoarseFine(0.3, **learned.params("reference"))
+    assert c.update(0.0, 0.0).rate_hz == CoarseFine.SMALL_DOSE_HZ
+    delivered, _ = dose(c, seed=seed)
+    # At the fine feed's 25 Hz what the pipe held at the stop came on top: up to +0.08 g on these
+    # seeds with this lag-free scale, +0.16 g on the cell's load cell (bench seeds 11, 0, 1, 2).
+    assert c.done and delivered == pytest.approx(0.3, abs=0.065)
+    before = dict(learned.table["reference"])
+    assert learned.update("reference", c.report()) == learned.params("reference")
+    assert learned.table["reference"] == before  # a slow dose teaches nothing of the coarse stream
+    assert CoarseFine(1.0).update(0.0, 0.0).rate_hz == 400.0
+
+
 def test_coarse_fine_ignores_a_single_ringing_sample():
     c = CoarseFine(10.0)
     for k in range(200):
