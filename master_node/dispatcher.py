@@ -147,7 +147,8 @@ class Dispatcher:
                     self.publish_status(refusal)
                     return refusal
             verdict = validate(raw, self.formulary, is_known=self.ledger.knows,
-                               reserved=self.ledger.reserved_grams(), cell_load=self.cell_load)
+                               reserved=self.ledger.reserved_grams(), cell_load=self.cell_load,
+                               tolerance_g=self.plan_config.tolerance_g())
             if not verdict.accepted:
                 update = StatusUpdate(verdict.prescription_id, REJECTED, verdict.code,
                                       verdict.reason, verdict.item)
@@ -276,7 +277,7 @@ class Dispatcher:
         def elsewhere(cell):
             return None if cell == away else self.cell_load(cell)
         verdict = validate(received, self.formulary, reserved=self.ledger.reserved_grams(),
-                           cell_load=elsewhere)
+                           cell_load=elsewhere, tolerance_g=self.plan_config.tolerance_g())
         if not verdict.accepted:
             return False
         moved = plan(verdict, self.plan_config).goals

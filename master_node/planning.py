@@ -32,6 +32,10 @@ class PlanConfig:
     granule_tolerance_g: float = GRANULE_TOLERANCE_G
     herb_threshold_g: float = HERB_THRESHOLD_G
 
+    def tolerance_g(self) -> dict[str, float]:
+        """How far a weighing of each kind may miss its target."""
+        return {"granules": self.granule_tolerance_g, "raw_herbs": self.herb_threshold_g}
+
 
 @dataclasses.dataclass(frozen=True)
 class Goal:

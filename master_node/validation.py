@@ -183,14 +183,18 @@ class Rejected:
 
 def validate(raw: Any, formulary: Formulary, is_known: Callable[[str], bool] | None = None,
              reserved: Mapping[str, float] | None = None,
-             cell_load: Callable[[str], float | None] | None = None) -> Accepted | Rejected:
+             cell_load: Callable[[str], float | None] | None = None,
+             tolerance_g: Mapping[str, float] | None = None) -> Accepted | Rejected:
     """Check a prescription against the formulary, the safety rules and the stock.
 
     is_known(id) says whether the ledger already holds that prescription id; `reserved` gives
     grams per container already promised to queued doses (Ledger.reserved_grams()).
     cell_load(cell) is the work a cell already has queued, or None while it is offline: the
     whole prescription goes to the least loaded online cell that holds all of it (one bowl or
-    one turntable takes a prescription). Without it every cell is online and equally loaded."""
+    one turntable takes a prescription). Without it every cell is online and equally loaded.
+    tolerance_g gives, per kind, how far a weighing may miss its target (the master's
+    granule_tolerance_g and herb threshold): a weighing no larger than that could come out empty
+    and still pass, so it is refused."""
     try:
         rx = Prescription.from_mapping(raw)
     except MalformedPrescription as e:
@@ -203,7 +207,7 @@ def validate(raw: Any, formulary: Formulary, is_known: Callable[[str], bool] | N
         return Rejected(rx.id, [Problem(safety.DUPLICATE_PRESCRIPTION,
                                         f"prescription id {rx.id!r} was already received; "
                                         "give a new order a new id")])
-    lines, problems = _resolve_items(rx, formulary)
+    lines, problems = _resolve_items(rx, formulary, (tolerance_g or {}).get(rx.kind))
     findings = safety.check(lines, rx.kind, rx.dose_count, overrides, formulary)
     problems += findings.problems
     items, stock_problems = _take_from_stock(lines, rx, formulary, reserved or {},
@@ -247,7 +251,8 @@ def _check_header(rx: Prescription, formulary: Formulary) -> tuple[list[Problem]
     return [Problem(safety.MALFORMED, f"malformed prescription: {b}") for b in bad], overrides
 
 
-def _resolve_items(rx: Prescription, formulary: Formulary) -> tuple[list[safety.Line], list[Problem]]:
+def _resolve_items(rx: Prescription, formulary: Formulary,
+                   tolerance_g: float | None) -> tuple[list[safety.Line], list[Problem]]:
     policy = formulary.policy
     lines: list[safety.Line] = []
     problems: list[Problem] = []
@@ -271,6 +276,17 @@ def _resolve_items(rx: Prescription, formulary: Formulary) -> tuple[list[safety.
                 f"{label}: {grams:.4g} g per {safety.UNIT_WORD[rx.kind]} "
                 f"is outside what a dispensing cell can weigh ({policy.min_amount_g:g} to "
                 f"{policy.absurd_amount_g:g} g); check the amount and unit", item.medicine))
+            continue
+        # One weighing: granules weigh the whole order of a medicine into the bowl, raw herbs one
+        # packet's share.
+        weighed = grams * rx.dose_count if rx.kind == "granules" else grams
+        if tolerance_g is not None and weighed <= tolerance_g:
+            what = "in all" if rx.kind == "granules" else "per packet"
+            problems.append(Problem(
+                safety.ABSURD_AMOUNT,
+                f"{label}: {weighed:.4g} g {what} is within the cell's tolerance of "
+                f"±{tolerance_g:g} g, so even nothing would pass as dispensed; weigh it by hand",
+                item.medicine))
             continue
         med = formulary.lookup(item.medicine)
         if med is None:

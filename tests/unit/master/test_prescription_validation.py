@@ -54,6 +54,20 @@ def test_granules_total_is_amount_times_doses(formulary):
     assert [i.container.id for i in result.items] == ["shelf_1/slot_1", "shelf_1/slot_4"]
 
 
+def test_a_weighing_within_the_tolerance_of_nothing_is_refused(formulary):
+    tolerance = {"granules": 0.2, "raw_herbs": 2.0}
+    # 0.05 g x 3 doses = 0.15 g into the bowl: an empty spoon would pass at +-0.2 g.
+    small = validate(rx([("當歸", 0.05, "g"), ("甘草", 0.5, "g")], kind="granules", doses=3), formulary,
+                     tolerance_g=tolerance)
+    problem = only(small, safety.ABSURD_AMOUNT)
+    assert problem.item == "當歸" and "0.15 g in all" in problem.reason and "±0.2 g" in problem.reason
+    herbs = validate(rx([("Szechwan Chinaberry", 0.5, "mace")]), formulary, tolerance_g=tolerance)
+    assert "1.562 g per packet" in only(herbs, safety.ABSURD_AMOUNT).reason
+    # The same amounts over more doses, or Yi Guan Jian itself, weigh more than their tolerance.
+    assert validate(rx([("當歸", 0.05, "g")], kind="granules", doses=5), formulary, tolerance_g=tolerance).accepted
+    assert validate(yi_guan_jian(), formulary, tolerance_g=tolerance).accepted
+
+
 # --- malformed ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("change,words", [
