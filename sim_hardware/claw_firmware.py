@@ -44,7 +44,7 @@ SETTLE_S = 0.4  # assumption: dwell for the frame to stop shaking after a move (
 # MX-106 / RX-64 at a profile velocity of 180 deg/s, under the MX-106's 270 deg/s no-load speed
 # (ROBOTIS e-manual: 45 rpm at 12 V); calibrated with the axis speeds above.
 JOINT_SPEED = 180.0  # deg/s
-JOINT_ACCEL = 360.0  # deg/s^2
+JOINT_ACCEL = 360.0  # deg/s^2: calibrated with the speed, 180 deg/s reached in 0.5 s
 CLAW_SPEED = 80.0  # mm/s of opening: RX-64 on the jaw linkage (assumption)
 DRAWER_PULL_SPEED = 30.0  # mm/s: pulled gently so the herbs do not slide (calibrated with the above)
 HOOK_MM = 25.0  # assumption: depth the claw tips drop behind the drawer handle
@@ -60,7 +60,7 @@ WEIGH_BAND_G = 0.2  # ... within this span (two display steps of the 0.1 g readi
 WEIGH_TIMEOUT_S = 15.0
 REMOVE_SPREAD = 0.3  # assumption: lognormal spread of how much of the pan one scoop takes
 HOME_SPEED = 50.0  # mm/s towards the switches (assumption)
-GRAVITY = 9.80665
+GRAVITY = 9.80665  # standard gravity (CGPM 1901)
 ARM_HOME_XYZ = (0.0, 0.0, kin.PLATFORM_MAX_MM[2])
 
 

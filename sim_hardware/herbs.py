@@ -42,7 +42,7 @@ EDGE_STEEPNESS = 5.0
 # ratio (tapped / loose bulk density) of the "very, very poor" flow class (> 1.60) of USP <1174>
 # (Ph. Eur. 2.9.36), where irregular, elongated, interlocking particles such as cut herb pieces fall.
 PACKING_SIGMA = 0.25
-LEVEL_UNEVENNESS = 0.05  # heap unevenness of a raked drawer (Drawer.level): flat, evenly packed
+LEVEL_UNEVENNESS = 0.05  # assumption: a raked drawer (Drawer.level) is flat to 5 % and evenly packed
 SURFACE_CELL_MM = 4.0  # resolution of the bed surface height map (assumption: below the smallest piece)
 
 
@@ -264,6 +264,9 @@ def _smooth_field(rng: np.random.Generator, shape: tuple[int, int], coarse: tupl
 class Drawer:
     """The pieces of one herb in one drawer, and what the claw does to them."""
 
+    # unevenness, assumption: a drawer as filled and handled has a heap whose height varies by
+    # 30 % (1 sigma), smooth over a few claw footprints (a 3 x 3 coarse field, _lay); the papers
+    # show their drawers in photos only (herb paper Figs. 2, 6).
     def __init__(self, herb: Herb, stock_g: float, rng: np.random.Generator, unevenness: float = 0.3):
         self.herb = herb
         self.rng = rng
@@ -281,7 +284,8 @@ class Drawer:
         mass = h.piece_g * self.rng.lognormal(-0.5 * sigma ** 2, sigma, n)
         scale = (mass / h.piece_g) ** (1 / 3)  # pieces of one herb are roughly similar in shape
         length, width = h.length_mm * scale, h.width_mm * scale
-        # Thickness follows from the mass: a piece's volume at the bed's solid fraction.
+        # Thickness follows from the mass: a piece's volume at the bed's solid fraction
+        # (assumption: 0.6, random loose packing of irregular pieces, about 0.55-0.64).
         thick = mass / (h.bulk_g_cm3 * 1e-3 * length * width * np.pi / 4 / 0.6)
         return Pieces(x=np.zeros(n), y=np.zeros(n), z=np.zeros(n), mass=mass, length=length, width=width,
                       thick=thick, theta=self.rng.uniform(0, np.pi, n),
@@ -297,6 +301,7 @@ class Drawer:
         h, p = self.herb, self.pieces
         cell = np.sqrt(h.length_mm * h.width_mm * np.pi / 4 / 0.8)  # assumption: 80 % area cover per layer
         nx, ny = max(1, int(DRAWER_W_MM // cell)), max(1, int(DRAWER_L_MM // cell))
+        # assumption: no column thinner than 15 % of the mean (the drawer's floor never shows)
         heap = np.clip(1 + unevenness * _smooth_field(self.rng, (ny, nx), (3, 3)), 0.15, None).ravel()
         packing = np.ones(len(heap))  # local bulk density over the herb's mean: raked drawers are even
         if unevenness > LEVEL_UNEVENNESS:
@@ -319,6 +324,7 @@ class Drawer:
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         total = np.concatenate([[0.0], np.cumsum(share)])  # height of everything laid before
         below = total[:-1] - np.repeat(total[starts], counts)
+        # assumption: pieces of neighbouring layers interleave by 20 % of a layer (1 sigma)
         p.z[order] = below + share / 2 + 0.2 * np.mean(share) * self.rng.standard_normal(n)
         p.z = np.maximum(p.z, p.thick / 2)
         p.theta = self.rng.uniform(0, np.pi, n)
@@ -445,7 +451,8 @@ class Drawer:
         self._surface = None
 
     def put_back(self, portion: Portion, x: float, y: float, spread_mm: float = 20.0) -> None:
-        """Drop pieces from the claw over (x, y): they scatter and land on top of the bed."""
+        """Drop pieces from the claw over (x, y): they scatter (assumption: by spread_mm, 1 sigma)
+        and land on top of the bed."""
         if not len(portion):
             return
         if portion.herb != self.herb.key:

@@ -26,8 +26,8 @@ LIFT = AxisParams(
     friction_n=20.0,  # assumption: the load's weight and screw friction
     hold_force_n=2 * math.pi * 0.45 / 8e-3 * 0.3,  # assumption: NEMA-17 0.45 N m, 30 % screw efficiency
     corner_hz=800.0,  # assumption, as for the guide motor
-    home_hz=500.0,
-    early_mm=1.0,
+    home_hz=500.0,  # assumption: homing at 10 mm/s, a quarter of cruise
+    early_mm=1.0,  # assumption: as the guide's, a switch 1 mm early is a fault
 )
 
 

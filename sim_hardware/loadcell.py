@@ -77,10 +77,10 @@ TAL220_5KG = LoadCellParams(
     natural_hz=6.0,  # assumption: heavier pan (~200 g) on a stiffer 5 kg bar
     damping_ratio=0.05,  # assumption: aluminium pan, no damper
     dead_load_g=200.0,  # assumption: the weighing pan
-    offset_counts=8000,
+    offset_counts=8000,  # assumption: as the powder cell's, a bridge imbalance of a few uV
     creep_fraction=5e-4,  # assumption: TAL220 datasheet creep 0.05 % F.S. over 30 min, as of load
-    creep_tau_s=600.0,
-    zero_drift_g_per_s=5e-5,
+    creep_tau_s=600.0,  # assumption: as the powder cell's, creep mostly complete within 30 min
+    zero_drift_g_per_s=5e-5,  # assumption: the powder cell's drift scaled by capacity (5 kg / 1 kg)
 )
 
 

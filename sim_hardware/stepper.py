@@ -88,13 +88,13 @@ PLATFORM = AxisParams(
     ramp_s={motion.TRAPEZOID: 0.05, motion.SCURVE: 0.05},  # assumption: 100 Hz is near pull-in
     switches_mm=(0.0, 100.0),  # powder paper §2.1.3: stroke 100 mm, switches at both ends
     end_mm=(-3.0, 103.0),  # assumption: hard stops just past the switches
-    switch_half_width_mm=1.0,  # assumption
-    mass_kg=1.0,  # assumption
+    switch_half_width_mm=1.0,  # assumption: a small snap-action switch closes within +-1 mm
+    mass_kg=1.0,  # assumption: the platform's slide and spoon arm, with the rotor seen through the screw
     friction_n=5.0,  # assumption: screw friction
     hold_force_n=2 * math.pi * 0.15 / 8e-3 * 0.3,  # assumption: 0.15 N m motor, 30 % screw efficiency
-    corner_hz=200.0,  # assumption
-    home_hz=100.0,
-    early_mm=1.0,
+    corner_hz=200.0,  # assumption: a small stepper's pull-in rate, where its torque starts to fall
+    home_hz=100.0,  # powder paper §4: the platform's motor runs 200 steps/rev at 100 Hz
+    early_mm=1.0,  # assumption: as the guide's, a switch 1 mm early is a fault
 )
 
 RETRACTED, EXTENDED = 0, 1  # platform switch indices
