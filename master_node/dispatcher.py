@@ -190,8 +190,15 @@ class Dispatcher:
         A dose that was dispatched before the restart is sent again with the same dose_id;
         the device nodes answer a dose_id they have finished with its recorded result instead
         of dispensing it again, so nothing is dispensed twice and nothing is lost. An order
-        whose last dose was recorded just before the restart gets its final status now."""
+        whose last dose was recorded just before the restart gets its final status now.
+
+        The ledger and the formulary's stock are two databases: a master that stopped between
+        recording a dose and taking it off the stock takes it off now (the stock move is keyed
+        by dose id, so one already made is not made twice)."""
         with self._lock:
+            for record in self.ledger.records():
+                if record.measured_g > 0:
+                    self.formulary.decrement(record.container, record.measured_g, record.dose_id)
             count = 0
             resumed = []
             for state in ("in_progress", "accepted"):

@@ -171,3 +171,24 @@ def test_doses_for_a_device_out_of_service_fail_naming_it_instead_of_waiting(sto
     assert "shelf_1" in {g.queue for g in cell.sent}
     answer_all(cell, d)
     assert cell.statuses[-1].state == DONE
+
+
+def test_a_dose_recorded_but_not_yet_off_the_stock_is_taken_off_once_on_restart(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(GRANULES)
+    first = cell.sent.pop(0)
+    before = formulary.stock(first.container)
+
+    def power_cut(*args):
+        raise RuntimeError("the master stopped here")
+    formulary.decrement, decrement = power_cut, formulary.decrement
+    with pytest.raises(RuntimeError):
+        d.on_result(first, DeviceResult(errors.OK, measured_g=first.target_g, device="/x"))
+    formulary.decrement = decrement
+    assert formulary.stock(first.container) == before  # recorded in the ledger, not off the stock
+
+    for _ in range(2):  # a restart takes it off; a second one takes nothing more
+        FakeCell().dispatcher(formulary, ledger).resume()
+        assert formulary.stock(first.container) == pytest.approx(before - first.target_g)
