@@ -170,15 +170,7 @@ class ClawCellNode(DeviceNode):
                 result = self._fill(goal, goal_handle, cancel)
             finally:
                 self.set_busy(False)
-        if result.error_code:
-            self.record_error(DeviceError(result.error_code, result.error_msg))
-            if result.error_code == Result.CANCELLED and goal_handle.is_cancel_requested:
-                goal_handle.canceled()
-            else:
-                goal_handle.abort()
-        else:
-            goal_handle.succeed()
-        return result
+        return self.end_goal(goal_handle, result)
 
     def _fill(self, goal, goal_handle, cancel: threading.Event) -> Result:
         request = PacketRequest(

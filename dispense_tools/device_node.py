@@ -139,6 +139,20 @@ class DeviceNode(LifecycleNode):
                 self._cancels.setdefault(bytes(goal_handle.goal_id.uuid), threading.Event()).set()
         return CancelResponse.ACCEPT
 
+    def end_goal(self, goal_handle, result):
+        """Settle an action goal by its result's error_code, and keep a failure for the status:
+        CANCELLED ends as canceled when a client asked for it (a node stopping its own goals
+        aborts them), any other error aborts, none succeeds. Returns the result."""
+        if result.error_code:
+            self.record_error(DeviceError(result.error_code, result.error_msg))
+        if result.error_code == errors.CANCELLED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif result.error_code:
+            goal_handle.abort()
+        else:
+            goal_handle.succeed()
+        return result
+
     def stop_goals(self, why: str) -> None:
         """Before the device stops serving: raise the flag of every goal in progress and wait for
         its work to make the mechanism safe and answer. A server destroyed under a running goal

@@ -15,7 +15,6 @@ from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
-from dispense_common.errors import DeviceError
 from dispense_msgs.action import BringBowlToShelf, DispenseFromGallipot
 from dispense_msgs.msg import AxisState, WeightReading
 from dispense_msgs.srv import ReleaseBowl
@@ -185,28 +184,20 @@ class ShelfWeigherNode(DeviceNode):
                 outcome = self.sequence.run(request, feedback, cancel)
             finally:
                 self.set_busy(False)
-        if outcome.error_code:
-            self.record_error(DeviceError(outcome.error_code, outcome.error_msg))
         result = Result(error_code=outcome.error_code, error_msg=outcome.error_msg,
                         measured_g=outcome.measured_g, discharge_time_s=outcome.discharge_time_s,
                         fine_from_s=outcome.fine_from_s,
                         device_time_s=outcome.device_time_s, container_tag=outcome.container_tag,
                         overshoot_recorded=outcome.overshoot, retries=outcome.retries)
-        if outcome.error_code == Result.CANCELLED and goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        elif outcome.error_code:
-            goal_handle.abort()
-        else:
-            goal_handle.succeed()
-        return result
+        return self.end_goal(goal_handle, result)
 
 
-def wait_for(ready, timeout_s: float, cancel: threading.Event) -> bool:
+def wait_for(ready, timeout_s: float, cancel: threading.Event | None) -> bool:
     """Poll ready() in this (action) thread until it holds (True), or timeout_s wall seconds pass
     or cancel is set (False)."""
     deadline = time.monotonic() + timeout_s
     while not ready():
-        if time.monotonic() > deadline or cancel.is_set():
+        if time.monotonic() > deadline or (cancel is not None and cancel.is_set()):
             return False
         time.sleep(0.05)
     return True
@@ -214,14 +205,7 @@ def wait_for(ready, timeout_s: float, cancel: threading.Event) -> bool:
 
 def _wait(future, timeout_s: float, cancel: threading.Event | None):
     """Block this (action) thread until a future completes; None on timeout or cancel."""
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    waited = 0.0
-    while not done.wait(0.05):
-        waited += 0.05
-        if waited > timeout_s or (cancel is not None and cancel.is_set()):
-            return None
-    return future.result()
+    return future.result() if wait_for(future.done, timeout_s, cancel) else None
 
 
 def main(args=None):
