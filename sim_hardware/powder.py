@@ -240,7 +240,7 @@ class GallipotBase:
     def pending_g(self) -> float:
         """Grams already on their way that will land without the element turning again."""
         limit = math.inf if self._slide_end is None else self._slide_end
-        total = sum(grams for _, _, grams in self._lumps)
+        total = sum(grams for _, grams in self._lumps)
         for a, b, grams in self._parcels:
             if b <= limit:
                 total += grams

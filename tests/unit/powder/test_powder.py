@@ -113,3 +113,19 @@ def test_take_pending_removes_what_is_falling():
     pending = base.pending_g()
     assert base.take_pending() == pytest.approx(pending)
     assert base.pending_g() == 0.0 and math.isfinite(base.held_g())
+
+
+def test_a_clump_still_falling_counts_as_pending():
+    # A clump lands fall_s after it breaks off: a dose stopped in that moment (a cancel, a
+    # failure) must still count it as delivered.
+    base = GallipotBase(POWDERS["fine_extract"], 500.0)
+    rng = np.random.default_rng(9)
+    k = 0
+    while not base._lumps:
+        base.drive(k * 0.05, 0.05, 400.0, rng)
+        k += 1
+    lumps_g = sum(g for _, g in base._lumps)
+    base.drive(k * 0.05, 0.05, 0.0, rng)
+    pending = base.pending_g()
+    assert pending >= lumps_g > 0
+    assert base.take_pending() == pytest.approx(pending)
