@@ -201,22 +201,26 @@ class Dispatcher:
                     self.formulary.decrement(record.container, record.measured_g, record.dose_id)
             count = 0
             resumed = []
-            for state in ("in_progress", "accepted"):
-                for rx in self.ledger.prescriptions(state):
-                    pid = rx["id"]
-                    doses = self.ledger.doses(pid)
-                    unresolved = self.ledger.unresolved(pid)
-                    self._sent_before_restart.update(g["dose_id"] for g in unresolved)
-                    owed = [Goal(**g) for g in unresolved + self.ledger.pending(pid)]
-                    order = _Order(pid, total=len(doses),
-                                   done=sum(d["state"] in ("done", "failed") for d in doses),
-                                   failed=[_failure(r) for r in self.ledger.records(pid)
-                                           if r.outcome != OUTCOME_OK],
-                                   cell=owed[0].cell if owed else "")
-                    self._orders[pid] = order
-                    resumed.append(order)
-                    self._queue(owed)
-                    count += len(owed)
+            open_orders = [(rx["id"], self.ledger.doses(rx["id"]))
+                           for state in ("in_progress", "accepted") for rx in self.ledger.prescriptions(state)]
+            # The prescriptions a device has begun go first, in any state: a cell's bowl already
+            # holds the begun one's powders, and a shelf may still be weighing its dose, so no
+            # other prescription may be sent to that cell before it. (One moved to a cell goes
+            # behind the cell's own, so the order received alone could put it first.)
+            open_orders.sort(key=lambda order: all(d["state"] == "planned" for d in order[1]))
+            for pid, doses in open_orders:
+                unresolved = self.ledger.unresolved(pid)
+                self._sent_before_restart.update(g["dose_id"] for g in unresolved)
+                owed = [Goal(**g) for g in unresolved + self.ledger.pending(pid)]
+                order = _Order(pid, total=len(doses),
+                               done=sum(d["state"] in ("done", "failed") for d in doses),
+                               failed=[_failure(r) for r in self.ledger.records(pid)
+                                       if r.outcome != OUTCOME_OK],
+                               cell=owed[0].cell if owed else "")
+                self._orders[pid] = order
+                resumed.append(order)
+                self._queue(owed)
+                count += len(owed)
             for order in resumed:
                 if not self._owes(order.prescription_id):
                     self._report(order)

@@ -209,3 +209,28 @@ def test_a_herb_cell_taken_offline_hands_its_waiting_herb_work_to_the_other(phar
     assert all(pharmacy.final(pid).state == DONE for pid in ("RX-H1", "RX-H2", "RX-H3", "RX-H4"))
     assert {r.device for r in pharmacy.records if r.prescription_id == "RX-H2"} == {"/herb_b/claw_cell"}
     assert {r.device for r in pharmacy.records if r.prescription_id == "RX-H4"} == {"/claw_cell"}
+
+
+def test_after_a_restart_the_prescription_a_cell_has_begun_keeps_its_bowl(tmp_path):
+    """RX-3 moves to powder_b behind RX-4, which was received after it; RX-4 begins there and
+    the master restarts with RX-4's doses in flight and both still "accepted". The order
+    received alone would give RX-3 the bowl that holds RX-4's powders."""
+    p = Pharmacy(tmp_path)
+    for pid in ("RX-1", "RX-2", "RX-3", "RX-4"):
+        p.d.submit(granules(pid))
+    p.d.set_cell_online("powder", False)
+    assert p.final("RX-3").code == "MOVED" and p.final("RX-3").cell == "powder_b"
+    p.answer("RX-2")
+    assert {g.prescription_id for g in p.sent if g.queue.startswith("powder_b/")} == {"RX-4"}
+    in_flight = sorted(g.dose_id for g in p.sent if g.prescription_id == "RX-4")
+    p.close()
+    again = Pharmacy(tmp_path)
+    try:
+        again.d.resume()
+        assert sorted(g.dose_id for g in again.sent if g.queue.startswith("powder_b/")) == in_flight
+        again.answer("RX-4")
+        assert {g.prescription_id for g in again.sent if g.queue.startswith("powder_b/")} == {"RX-3"}
+        again.answer()
+        assert again.final("RX-3").state == DONE and again.final("RX-4").state == DONE
+    finally:
+        again.close()
