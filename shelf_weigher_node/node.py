@@ -137,6 +137,10 @@ class ShelfWeigherNode(DeviceNode):
             if wrapped is None:
                 handle.cancel_goal_async()
         if cancel.is_set():
+            if handle is not None and handle.accepted:
+                # The lift may have arrived as the cancel came (too late to cancel its goal): it
+                # would hold here until its hold timeout, keeping the bowl from every other shelf.
+                self._release_bowl(dose_id, "", 0.0)
             raise SequenceError(Result.CANCELLED, "cancelled while waiting for the lift")
         if handle is None or not handle.accepted:
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift refused to bring the bowl")

@@ -1,7 +1,9 @@
 """Cancelling a dispense goal on a live shelf weigher node (its own process, on a simulated
-controller in process, no lift on the graph): the cancel reaches the work wherever it is, here
-waiting for a lift that does not come, and the shelf answers CANCELLED at once with the
-mechanism made safe and the spoon's powder named, instead of waiting out the lift."""
+controller in process): the cancel reaches the work wherever it is, here waiting for a lift
+that does not come (no lift on the graph), and the shelf answers CANCELLED at once with the
+mechanism made safe and the spoon's powder named, instead of waiting out the lift; a lift that
+arrives as the cancel comes is released."""
+import contextlib
 import threading
 import time
 
@@ -89,3 +91,79 @@ def test_deactivating_the_shelf_mid_dose_answers_the_goal_first(tmp_path):
         answer = result.result().result
         assert result.result().status == GoalStatus.STATUS_ABORTED
         assert answer.error_code == Result.CANCELLED and "left in the spoon" in answer.error_msg, answer.error_msg
+
+
+@contextlib.contextmanager
+def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.Event, releases: list):
+    """A stand-in lift on its own executor: it accepts the bowl request, and succeeds only once
+    the test has cancelled the shelf's dose, refusing the shelf's cancel as too late."""
+    import rclpy
+    from rclpy.action import ActionServer, CancelResponse
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+
+    from dispense_msgs.action import BringBowlToShelf
+    from dispense_msgs.srv import ReleaseBowl
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node("stand_in_lift", namespace="/lift", context=context)
+    group = ReentrantCallbackGroup()
+
+    def execute(goal_handle):
+        cancelled.wait(60.0)
+        time.sleep(0.3)  # the shelf's cancel of this goal reaches a lift that has already arrived
+        goal_handle.succeed()
+        return BringBowlToShelf.Result(error_code=BringBowlToShelf.Result.NONE)
+
+    def release(request, response):
+        releases.append(request)
+        response.success = True
+        return response
+
+    server = ActionServer(node, BringBowlToShelf, "bring_bowl_to_shelf", execute_callback=execute,
+                          cancel_callback=lambda _: CancelResponse.REJECT, callback_group=group)
+    node.create_service(ReleaseBowl, "release_bowl", release, callback_group=group)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        yield
+    finally:
+        cancelled.set()
+        executor.shutdown()
+        server.destroy()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=5)
+
+
+def test_a_shelf_cancelled_as_the_lift_arrives_frees_the_lift(tmp_path):
+    """The lift cannot cancel a move it has finished: a shelf that gives up then must release it,
+    or every other shelf waits out the lift's hold timeout."""
+    env = graph_env()
+    domain_id = int(env["ROS_DOMAIN_ID"])
+    log = tmp_path / "shelf.log"
+    cancelled, releases = threading.Event(), []
+    with open(log, "w") as out, running(shelf_args(tmp_path), env, lifetime_s=100, stdout=out, stderr=out), \
+            lift_that_arrives_as_the_cancel_comes(domain_id, cancelled, releases), \
+            spinning_node("cancel_test", domain_id) as node:
+        client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
+        assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
+        waiting = threading.Event()
+        goal = Goal(dose_id="RX-RACE/0/0/0", prescription_id="RX-RACE", medicine="Chinese Angelica",
+                    medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
+        sent = client.send_goal_async(goal, feedback_callback=lambda msg: waiting.set()
+                                      if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT else None)
+        assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
+        assert waiting.wait(60.0), log.read_text()[-2000:]
+        time.sleep(0.5)  # the bowl request is with the lift
+        result = sent.result().get_result_async()
+        sent.result().cancel_goal_async()
+        cancelled.set()
+        assert wait_until(result.done, 30.0), log.read_text()[-2000:]
+        assert result.result().result.error_code == Result.CANCELLED, result.result().result.error_msg
+        assert wait_until(lambda: releases, 15.0), "the shelf left the lift held: " + log.read_text()[-2000:]
+        assert releases[0].shelf == 1 and releases[0].grams == 0.0 and releases[0].dose_id == goal.dose_id
