@@ -30,7 +30,7 @@ from typing import Callable
 from dispense_common import errors
 from dispense_common.ledger import (OUTCOME_CANCELLED, OUTCOME_FAILED, OUTCOME_OK,
                                     OUTCOME_OUT_OF_TOLERANCE, DoseRecord, Ledger)
-from master_node.formulary import Formulary
+from master_node.formulary import Formulary, FormularyError
 from master_node.planning import Goal, PlanConfig, plan
 from master_node.validation import MAX_ID_LENGTH, Prescription, validate
 
@@ -393,6 +393,18 @@ class Dispatcher:
             else:
                 self._out_of_service[queue] = reason
                 self._pump()
+
+    def refill(self, container: str, grams: float, lot: str, operator: str,
+               medicine_code: str | None = None):
+        """An operator's refill (Formulary.refill), refused while a device is dispensing from
+        the container: its dose is recorded with the lot the container holds when the dose ends,
+        and a refill poured in meanwhile would name the new lot for powder of the old."""
+        with self._lock:
+            busy = [g.dose_id for g in self._in_flight.values() if g.container == container]
+            if busy:
+                raise FormularyError(f"{container} is being dispensed from (dose {busy[0]}); "
+                                     "refill it once that dose is done")
+            return self.formulary.refill(container, grams, lot, operator, medicine_code=medicine_code)
 
     def queue_busy(self, queue: str) -> bool:
         with self._lock:

@@ -388,8 +388,8 @@ class MasterNode(Node):
             response.success, response.message = False, f"refill refused: {refusal}"
             return response
         try:
-            self.formulary.refill(request.container, request.grams, request.lot, request.operator_id,
-                                  medicine_code=request.medicine_code or None)
+            self.dispatcher.refill(request.container, request.grams, request.lot, request.operator_id,
+                                   medicine_code=request.medicine_code or None)
             items = [i for i in self._inventory_items() if i.container == request.container]
             response.item = items[0]
             response.success = True

@@ -4,7 +4,7 @@ import pytest
 from dispense_common import errors
 from dispense_common.ledger import OUTCOME_FAILED, OUTCOME_OK, Ledger
 from master_node.dispatcher import DONE, FAILED, IN_PROGRESS, REJECTED, DeviceResult, Dispatcher
-from master_node.formulary import Formulary
+from master_node.formulary import Formulary, FormularyError
 
 GRANULES = {"id": "RX-G1", "kind": "granules", "doses": 9, "prescriber": "Dr Lin",
             "items": [{"medicine": "Chinese Angelica", "amount": 1.0, "unit": "g"},
@@ -192,3 +192,25 @@ def test_a_dose_recorded_but_not_yet_off_the_stock_is_taken_off_once_on_restart(
     for _ in range(2):  # a restart takes it off; a second one takes nothing more
         FakeCell().dispatcher(formulary, ledger).resume()
         assert formulary.stock(first.container) == pytest.approx(before - first.target_g)
+
+
+def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its_lot(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    box = formulary.container("shelf_1/slot_1")
+    formulary.decrement(box.id, 100.0, "make room")
+    d.submit(GRANULES)
+    in_flight = next(g for g in cell.sent if g.container == box.id)
+    with pytest.raises(FormularyError, match=f"{box.id} is being dispensed from.*{in_flight.dose_id}"):
+        d.refill(box.id, 50.0, "LOT-NEW", "op_wu")
+    assert formulary.container(box.id).lot == box.lot and formulary.refills(box.id) == []
+    # a gallipot no device is at can be refilled meanwhile
+    idle = next(c.id for c in formulary.containers() if c.shelf is not None
+                and c.id not in {g.container for g in cell.sent})
+    formulary.decrement(idle, 1.0, "make room too")
+    assert d.refill(idle, 0.5, "LOT-B", "op_wu").lot == "LOT-B"
+    cell.sent.remove(in_flight)
+    d.on_result(in_flight, DeviceResult(errors.OK, measured_g=in_flight.target_g, device="/shelf_1"))
+    assert ledger.records("RX-G1")[0].lot == box.lot
+    assert d.refill(box.id, 50.0, "LOT-NEW", "op_wu").lot == "LOT-NEW"

@@ -360,8 +360,8 @@ def refill_problems(intake: Intake, request: dict) -> list[str]:
     container = request["container"]
     before = {c.id: c for c in formulary.containers()}.get(container)
     try:
-        after = formulary.refill(container, request["grams"], request["lot"], request["operator"],
-                                 medicine_code=request["medicine_code"])
+        after = intake.dispatcher.refill(container, request["grams"], request["lot"], request["operator"],
+                                         medicine_code=request["medicine_code"])
     except (FormularyError, ValueError, KeyError) as exc:  # what the service turns into a refusal
         intake.rejected += 1
         problems = []
