@@ -74,6 +74,7 @@ class DeviceNode(LifecycleNode):
         self.state = DeviceStatus.UNCONFIGURED
         self.last_error = ""
         self.last_error_code = 0
+        self._activation_fault = False  # FAULT because the last activation failed
         self._lock = threading.Lock()
         # state and last error change from action threads and from the driver's reader thread
         # (a shelf's spoon watch); each change and the status it publishes go together
@@ -246,9 +247,17 @@ class DeviceNode(LifecycleNode):
             self.activate_device()
         except Exception as exc:  # as in on_configure
             self._fail(f"activation failed: {exc}", exc)
+            self._activation_fault = True
             return TransitionCallbackReturn.FAILURE
-        self.homed = True
-        self._publish_status()
+        with self._state_lock:
+            self.homed = True
+            if self._activation_fault and self.state == DeviceStatus.FAULT:
+                # An activation that failed (a jam while homing) and has now succeeded: the device
+                # is ready again; a fault raised for another reason stays until it is cleared.
+                self.state = DeviceStatus.IDLE
+                self.last_error, self.last_error_code = "", 0
+            self._activation_fault = False
+            self._publish_status()
         return super().on_activate(state)
 
     def on_deactivate(self, state):
@@ -323,6 +332,7 @@ class DeviceNode(LifecycleNode):
     def _fail(self, text: str, exc: Exception) -> None:
         self.get_logger().error(text)
         with self._state_lock:
+            self._activation_fault = False
             self.last_error = text
             self.last_error_code = getattr(exc, "code", errors.INTERNAL)
             self.state = DeviceStatus.FAULT
