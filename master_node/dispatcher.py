@@ -224,6 +224,8 @@ class Dispatcher:
             for order in resumed:
                 if not self._owes(order.prescription_id):
                     self._report(order)
+            for cell in sorted(self._offline_cells):  # taken offline before the orders were back
+                self._move_off(cell)
             self._pump()
             return count
 
@@ -251,14 +253,18 @@ class Dispatcher:
                 self._offline_cells.discard(cell)
             else:
                 self._offline_cells.add(cell)
-                for pid in [pid for pid, order in self._orders.items() if order.cell == cell]:
-                    if not self._move(pid, f"cell {cell!r} was taken offline") and not self._started(pid) \
-                            and self._owes(pid):
-                        self.publish_status(StatusUpdate(
-                            pid, ACCEPTED, "WAITING_FOR_CELL", f"cell {cell!r} is offline and no online cell "
-                            f"holds all of it; it waits until {cell!r} is back", "", 0,
-                            self._orders[pid].total, cell))
+                self._move_off(cell)
             self._pump()
+
+    def _move_off(self, cell: str) -> None:
+        """Move the prescriptions an offline cell has not begun to another cell, or say why they wait."""
+        for pid in [pid for pid, order in self._orders.items() if order.cell == cell]:
+            if not self._move(pid, f"cell {cell!r} was taken offline") and not self._started(pid) \
+                    and self._owes(pid):
+                self.publish_status(StatusUpdate(
+                    pid, ACCEPTED, "WAITING_FOR_CELL", f"cell {cell!r} is offline and no online cell "
+                    f"holds all of it; it waits until {cell!r} is back", "", 0,
+                    self._orders[pid].total, cell))
 
     def _queue(self, goals) -> None:
         for goal in goals:
@@ -273,7 +279,11 @@ class Dispatcher:
         yield from self._queued()
 
     def _started(self, pid: str) -> bool:
-        return self._orders[pid].done > 0 or any(g.prescription_id == pid for g in self._in_flight.values())
+        """A device has begun it: a dose is recorded or in flight, or was sent before a restart
+        (it is queued again, but its device may have weighed it; the lift may hold its bowl)."""
+        return (self._orders[pid].done > 0
+                or any(g.prescription_id == pid for g in self._in_flight.values())
+                or any(g.prescription_id == pid and g.dose_id in self._sent_before_restart for g in self._queued()))
 
     def _move(self, pid: str, why: str) -> bool:
         """Move a prescription that has not begun to another cell that holds all of it; False
@@ -294,6 +304,8 @@ class Dispatcher:
         moved = plan(verdict, self.plan_config).goals
         if sorted(g.dose_id for g in moved) != sorted(g.dose_id for g in goals):
             return False  # a different plan: the ledger's doses must stay the ones planned
+        if any(g.queue in self._out_of_service for g in moved):
+            return False  # that cell's device is out too (it would be moved back, and sent there)
         for goal in goals:
             self._queues[goal.queue].remove(goal)
         # At the back of the new cell's queues and so of the order of arrival too: a cell's

@@ -4,7 +4,7 @@ import pytest
 
 from dispense_common import errors
 from dispense_common.ledger import Ledger
-from master_node.dispatcher import ACCEPTED, DONE, REJECTED, DeviceResult, Dispatcher
+from master_node.dispatcher import ACCEPTED, DONE, FAILED, REJECTED, DeviceResult, Dispatcher
 from master_node.formulary import Formulary
 
 from .pharmacy import pharmacy_data
@@ -234,3 +234,51 @@ def test_after_a_restart_the_prescription_a_cell_has_begun_keeps_its_bowl(tmp_pa
         assert again.final("RX-3").state == DONE and again.final("RX-4").state == DONE
     finally:
         again.close()
+
+
+def test_a_prescription_sent_before_a_restart_is_not_moved_when_its_shelf_is_out_at_resume(tmp_path):
+    """Its doses are queued again after the restart, but a shelf may have weighed them: it has
+    begun, so it is not re-planned elsewhere (the ledger refuses to re-plan dispatched doses,
+    and the master crashed at every start while the shelf stayed out)."""
+    p = Pharmacy(tmp_path)
+    p.d.submit(granules("RX-1"))
+    p.close()
+    again = Pharmacy(tmp_path)
+    try:
+        again.d.out_of_service("shelf_1", "shelf_1 is out of service: stall")
+        again.d.resume()
+        lost = again.ledger.records("RX-1")
+        assert [r.container for r in lost] == ["shelf_1/slot_1"] and "unknown" in lost[0].error_text
+        assert [g.queue for g in again.sent] == ["shelf_2"]
+        again.answer()
+        assert again.final("RX-1").state == FAILED
+    finally:
+        again.close()
+
+
+def test_a_cell_offline_at_start_up_finishes_what_it_began_and_its_other_work_moves(tmp_path):
+    p = Pharmacy(tmp_path)
+    for pid in ("RX-1", "RX-2", "RX-3"):  # RX-1 begins on powder, RX-3 waits behind it
+        p.d.submit(granules(pid))
+    p.close()
+    again = Pharmacy(tmp_path)
+    try:
+        again.d.set_cell_online("powder", False)  # as the master applies offline_cells, before resume
+        again.d.resume()
+        assert again.final("RX-3").code == "MOVED" and again.final("RX-3").cell == "powder_b"
+        assert {g.prescription_id for g in again.sent} == {"RX-1", "RX-2"}
+        for _ in range(3):
+            again.answer()
+        assert all(again.final(pid).state == DONE for pid in ("RX-1", "RX-2", "RX-3"))
+    finally:
+        again.close()
+
+
+def test_a_prescription_is_not_moved_to_a_cell_whose_shelf_is_out_too(pharmacy):
+    pharmacy.d.out_of_service("shelf_1", "shelf_1 is out of service: stall")
+    pharmacy.d.out_of_service("powder_b/shelf_1", "powder_b/shelf_1 is out of service: stall")
+    pharmacy.d.submit(granules("RX-1"))
+    assert [g.queue for g in pharmacy.sent] == ["shelf_2"], "nothing goes to a shelf out of service"
+    assert not any(s.code == "MOVED" for s in pharmacy.statuses)
+    failed = pharmacy.ledger.records("RX-1")
+    assert len(failed) == 1 and "not dispensed" in failed[0].error_text and "stall" in failed[0].error_text
