@@ -329,7 +329,9 @@ class Ledger:
             if row is None:
                 raise LedgerError(f"record for unplanned dose {rec.dose_id!r}")
             cur = self._db.execute(
-                f"INSERT OR IGNORE INTO dose_records ({columns}) VALUES ({marks})",
+                # Only a second record of the dose is ignored: OR IGNORE would also drop, unseen,
+                # a record that breaks a constraint (a NaN stored as NULL), and the dose with it.
+                f"INSERT INTO dose_records ({columns}) VALUES ({marks}) ON CONFLICT(dose_id) DO NOTHING",
                 [values[name] for name in _RECORD_FIELDS])
             if cur.rowcount == 0:
                 return False

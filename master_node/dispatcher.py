@@ -23,6 +23,7 @@ double it.
 """
 import contextlib
 import dataclasses
+import math
 import threading
 from collections import deque
 from typing import Callable
@@ -434,6 +435,14 @@ class Dispatcher:
                            offline_cells=sorted(self._offline_cells))
 
     def _record(self, goal: Goal, result: DeviceResult) -> DoseRecord:
+        if not math.isfinite(result.measured_g):
+            result = dataclasses.replace(
+                result, error_code=errors.LOADCELL_FAULT, measured_g=0.0,
+                error_msg=f"{result.device or goal.queue} reported {result.measured_g!r} g for {goal.dose_id} "
+                          f"({result.error_msg or 'no error'}); what reached the bowl is unknown: check the bowl")
+        # Timings only describe the dose: one the device could not give must not cost its record.
+        result = dataclasses.replace(result, **{name: 0.0 for name in _TIMINGS
+                                                if not math.isfinite(getattr(result, name))})
         within = (result.error_code == errors.OK
                   and abs(result.measured_g - goal.target_g) <= goal.tolerance_g + 1e-9)
         if result.cancelled:
@@ -513,6 +522,9 @@ class Dispatcher:
 
     def _owes(self, prescription_id: str) -> bool:
         return any(g.prescription_id == prescription_id for g in self._owed())
+
+
+_TIMINGS = ("discharge_time_s", "fine_from_s", "device_time_s", "start", "end")
 
 
 def _failure(record: DoseRecord) -> tuple[str, str]:

@@ -92,6 +92,14 @@ def test_recording_twice_keeps_the_first_record(ledger):
     assert only.measured_g == 9.4
 
 
+def test_a_record_the_database_cannot_store_is_an_error_not_a_duplicate(ledger):
+    ledger.add_doses("RX-1", [goal("RX-1/0/0/0")])
+    ledger.dispatch("RX-1/0/0/0")
+    with pytest.raises(sqlite3.IntegrityError):  # SQLite stores NaN as NULL
+        ledger.record(record("RX-1/0/0/0", measured=float("nan")))
+    assert ledger.dose_state("RX-1/0/0/0") == "dispatched" and ledger.records("RX-1") == []
+
+
 @pytest.mark.parametrize("outcome,state", [(OUTCOME_OK, "done"), (OUTCOME_OUT_OF_TOLERANCE, "done"),
                                            (OUTCOME_FAILED, "failed"), (OUTCOME_CANCELLED, "failed")])
 def test_outcome_decides_done_or_failed(ledger, outcome, state):

@@ -214,3 +214,23 @@ def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its
     d.on_result(in_flight, DeviceResult(errors.OK, measured_g=in_flight.target_g, device="/shelf_1"))
     assert ledger.records("RX-G1")[0].lot == box.lot
     assert d.refill(box.id, 50.0, "LOT-NEW", "op_wu").lot == "LOT-NEW"
+
+
+def test_a_weight_the_device_could_not_give_fails_the_dose_on_record(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(dict(GRANULES, doses=1))
+    stock = formulary.stock("shelf_1/slot_1")
+    first = next(g for g in cell.sent if g.container == "shelf_1/slot_1")
+    cell.sent.remove(first)
+    d.on_result(first, DeviceResult(errors.OK, measured_g=float("nan"), discharge_time_s=float("inf"),
+                                    device="/shelf_1"))
+    (record,) = [r for r in cell.records if r.dose_id == first.dose_id]
+    assert record.outcome == OUTCOME_FAILED and record.error_code == errors.LOADCELL_FAULT
+    assert "nan" in record.error_text and "check the bowl" in record.error_text
+    assert record.measured_g == 0.0 and record.discharge_time_s == 0.0
+    assert ledger.records("RX-G1")[0].dose_id == first.dose_id
+    assert formulary.stock("shelf_1/slot_1") == stock
+    answer_all(cell, d)
+    assert cell.statuses[-1].state == FAILED and d.idle()
