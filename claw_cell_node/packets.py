@@ -100,6 +100,10 @@ class PacketFiller:
             strategy = dataclasses.replace(strategy, threshold_g=min(req.threshold_g, strategy.threshold_g)
                                            if ours else req.threshold_g)
             if req.first_packet or self.herb is None or self.herb.drawer != req.drawer:
+                if self.herb is not None:
+                    # The last herb's last packet never came here (it failed before it was sent):
+                    # put back what the claw holds of it and close its drawer before another opens.
+                    self._make_safe(req)
                 self._check_pan_empty(req)
                 feedback(PHASE_CHECKING_TAG)
                 tag = self.driver.read_tag(req.drawer)

@@ -144,3 +144,16 @@ def test_result_codes_are_the_actions():
     assert (packets.PHASE_OPENING_DRAWER, packets.PHASE_CHECKING_TAG, packets.PHASE_GRASPING, packets.PHASE_POURING,
             packets.PHASE_CLOSING_DRAWER) == (Goal.PHASE_OPENING_DRAWER, Goal.PHASE_CHECKING_TAG,
                                               Goal.PHASE_GRASPING, Goal.PHASE_POURING, Goal.PHASE_CLOSING_DRAWER)
+
+
+def test_a_new_herb_closes_the_drawer_a_herb_whose_last_packet_never_came_left_open(cell):
+    """The master failed the herb's later packets without sending them (its device was out of
+    service meanwhile); the next herb must not find the claw stuck on an open drawer."""
+    filler, driver, _, _ = cell
+    assert filler.fill(request(0), threading.Event()).error_code == 0 and driver.status().open == "d0"
+    other = default_drawers()[1]
+    nxt = request(0, dose_id="RX-2/0/0/0", herb=other["herb"], herb_code="BEISHASHEN", drawer=other["id"],
+                  expected_tag=other["tag"], last_packet=True)
+    out = filler.fill(nxt, threading.Event())
+    assert out.error_code == 0 and abs(out.measured_g - 9.4) <= 2.0, out.error_msg
+    assert_safe(driver)
