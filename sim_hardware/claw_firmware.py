@@ -195,8 +195,11 @@ class ClawFirmware:
         return {}
 
     def tick(self, dt: float) -> list[Event]:
-        t_end = self._t + dt
+        t_start, t_end = self._t, self._t + dt
         for group in ("arm", "pan"):
+            # The groups run side by side: each starts where the tick starts, not where the
+            # other group's last step ended.
+            self._t = t_start
             self._advance(group, t_end)
         self._t = t_end
         self._cell_to(t_end)
@@ -490,11 +493,12 @@ class ClawFirmware:
             yield from self._claw_to(width)
             yield from self._segment(self._tip_platform(tip - np.array([0.0, 0.0, drawer.herb.sink_mm])))
             result = drawer.grasp(x, y, width)
+            # In the jaws from here on, so an ESTOP on the way up leaves them in the claw.
+            self.world.held = result.portion if len(result.portion) else None
             yield from self._claw_to(CLAW_MIN_W_MM)
             yield from self._segment(above)
             if not len(result.portion):
                 raise FirmwareError(errors.GRASP_FAILED)
-            self.world.held = result.portion
             return {"held": str(len(result.portion)), "x": _f(result.x, 1), "y": _f(result.y, 1),
                     "width": _f(result.width, 1)}
         return run()
@@ -547,7 +551,6 @@ class ClawFirmware:
             raise FirmwareError(errors.BAD_ARGUMENT, "the claw already holds herbs")
 
         def run():
-            pan = self.world.pan
             scoop = self._tip_platform(np.array(kin.PAN_XYZ) - np.array([0.0, 0.0, PAN_SCOOP_MM]))
             above = self._tip_platform(np.array(kin.PAN_XYZ) + np.array([0.0, 0.0, PAN_DROP_MM]))
             yield from self._path(above, kin.GRASP_JOINTS, blend)
@@ -555,6 +558,7 @@ class ClawFirmware:
             width = float(np.clip(CLAW_MIN_W_MM + 5.0 * grams, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
             yield from self._claw_to(width)
             yield from self._segment(scoop)
+            pan = self.world.pan  # read at the scoop: a POUR may have emptied the pan while the arm came
             taken = Portion(pan.herb) if pan is not None else None
             if pan is not None and len(pan) and grams > 0:
                 # One scoop takes about the asked share of the heap, piece by piece.
@@ -563,10 +567,11 @@ class ClawFirmware:
                 self._cell_to(self._t)
                 self.cell.add_mass(-taken.grams)
                 self.world.pan = rest
-            yield from self._claw_to(CLAW_MIN_W_MM)
-            yield from self._segment(above)
+            # In the claw from here on, so an ESTOP on the way up leaves them there.
             self.world.held = taken if taken is not None and len(taken) else None
             self._last_weigh = (self._last_weigh[0], False)
+            yield from self._claw_to(CLAW_MIN_W_MM)
+            yield from self._segment(above)
             return {"held": str(len(taken) if taken is not None else 0)}
         return run()
 

@@ -21,10 +21,10 @@ class Host:
         self.fw.handle(self.req, name, {k: str(v) for k, v in args.items()})
         return self.req
 
-    def wait(self, req, limit_s=120.0):
+    def wait(self, req, limit_s=120.0, dt=DT):
         end = self.fw.sim_time + limit_s
         while self.fw.sim_time < end:
-            for ev in self.fw.tick(DT):
+            for ev in self.fw.tick(dt):
                 if ev.req_id == req and ev.kind in ("done", "error"):
                     return ev
                 self.other.append(ev)
@@ -35,6 +35,14 @@ class Host:
         if ev.kind == "error":
             raise FirmwareError(int(ev.fields["code"]), ev.fields["text"])
         return ev.fields
+
+
+def total_g(fw):
+    """Herbs anywhere in the cell: drawers, claw, pan, packets and the floor."""
+    w = fw.world
+    return (sum(d.physics.grams for d in w.at_slot.values()) + (w.held.grams if w.held else 0.0)
+            + (w.pan.grams if w.pan else 0.0) + sum(p.grams for ps in w.packets.values() for p in ps)
+            + sum(p.grams for p in w.floor))
 
 
 @pytest.fixture
@@ -131,6 +139,51 @@ def test_remove_takes_back_and_return_puts_in_drawer(host):
     assert dest[0]["true_g"] <= held + 5e-5  # the ground truth is recorded to 4 decimals
 
 
+def test_remove_after_a_pour_finds_the_pan_empty(host):
+    host.run("OPEN", drawer="d0")
+    host.run("GRASP", drawer="d0", x=70, y=85, width=60)
+    host.run("PLACE")
+    start = total_g(host.fw)
+    pour = host.start("POUR", packet=0)
+    remove = host.start("REMOVE", grams=3)  # the arm waits over the pan while it pours
+    assert host.wait(pour).kind == "done"
+    ev = host.wait(remove)
+    assert ev.kind == "done" and ev.fields["held"] == "0"
+    assert host.fw.world.held is None
+    assert total_g(host.fw) == pytest.approx(start)
+    assert abs(float(host.run("WEIGH")["grams"])) < 0.3
+
+
+def test_estop_after_the_jaws_close_leaves_the_herbs_in_the_claw(host):
+    host.run("OPEN", drawer="d0")
+    start = total_g(host.fw)
+    drawer = host.fw.world.at_slot[0].physics
+    stock = drawer.grams
+    req = host.start("GRASP", drawer="d0", x=70, y=85, width=60)
+    while drawer.grams == stock:
+        host.fw.tick(DT)
+    host.fw.handle(99, "ESTOP", {})
+    assert [ev.kind for ev in host.fw.tick(DT) if ev.req_id == req] == ["error"]
+    assert host.fw.world.held.grams == pytest.approx(stock - drawer.grams)
+    assert int(host.fw.handle(100, "STATUS", {})["holding"]) > 0
+    assert total_g(host.fw) == pytest.approx(start)
+
+
+def test_estop_during_remove_leaves_the_scoop_in_the_claw(host):
+    host.run("OPEN", drawer="d0")
+    host.run("GRASP", drawer="d0", x=70, y=85, width=60)
+    host.run("PLACE")
+    start = total_g(host.fw)
+    on_pan = host.fw.world.pan.grams
+    req = host.start("REMOVE", grams=3)
+    while host.fw.world.pan.grams == on_pan:
+        host.fw.tick(DT)
+    host.fw.handle(99, "ESTOP", {})
+    assert [ev.kind for ev in host.fw.tick(DT) if ev.req_id == req] == ["error"]
+    assert host.fw.world.held.grams == pytest.approx(on_pan - host.fw.world.pan.grams)
+    assert total_g(host.fw) == pytest.approx(start)
+
+
 def test_grasp_errors(host):
     with pytest.raises(FirmwareError) as e:
         host.start("GRASP", drawer="d0", x=70, y=85, width=60)
@@ -196,6 +249,18 @@ def test_loadcell_faults_and_tare(host):
     t0 = host.fw.sim_time
     assert abs(float(host.run("WEIGH")["grams"])) < 0.3  # the spike is outwaited, not reported
     assert host.fw.sim_time - t0 > 0.5
+
+
+def test_pan_job_time_does_not_depend_on_the_arm_with_coarse_ticks():
+    def pour_s(with_arm):
+        h = Host()
+        h.run("HOME")
+        t0 = h.fw.sim_time
+        req = h.start("POUR", packet=0)
+        if with_arm:
+            h.start("JOINTS", j1=10, j2=20, j3=30)  # its steps end inside the ticks
+        return float(h.wait(req, dt=0.25).fields["t"]) - t0
+    assert pour_s(with_arm=True) == pytest.approx(pour_s(with_arm=False), abs=1e-3)
 
 
 def test_telemetry(host):
