@@ -77,6 +77,13 @@ CREATE TABLE IF NOT EXISTS prescriptions (
     created REAL NOT NULL,
     updated REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS rejections (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    prescription_id TEXT NOT NULL,
+    received TEXT NOT NULL,
+    reason TEXT NOT NULL,
+    time REAL NOT NULL
+);
 CREATE TABLE IF NOT EXISTS doses (
     dose_id TEXT PRIMARY KEY,
     prescription_id TEXT NOT NULL REFERENCES prescriptions(id),
@@ -219,17 +226,39 @@ class Ledger:
         row = self._db.execute("SELECT 1 FROM prescriptions WHERE id = ?", (prescription_id,))
         return row.fetchone() is not None
 
+    def holds(self, prescription_id: str) -> bool:
+        """The id belongs to an order the cell accepted: a rejected one may be sent again."""
+        row = self._db.execute("SELECT 1 FROM prescriptions WHERE id = ? AND state != 'rejected'",
+                               (prescription_id,))
+        return row.fetchone() is not None
+
     def add_prescription(self, prescription_id: str, received: Mapping, state: str = "queued",
                          reason: str = "") -> bool:
-        """Store a prescription as received. False (and no change) if the id is known."""
+        """Store a prescription as received. An id the ledger holds (holds()) is left as it was
+        (False); one rejected before is stored afresh, its earlier rejections kept in
+        rejections(). A rejected prescription is added to rejections() too."""
         _check_state(state, PRESCRIPTION_STATES)
         now = self._clock()
         text = json.dumps(received, ensure_ascii=False, sort_keys=True, default=str)
         with transaction(self._db):
             cur = self._db.execute(
-                "INSERT OR IGNORE INTO prescriptions (id, received, state, reason, created, updated)"
-                " VALUES (?, ?, ?, ?, ?, ?)", (prescription_id, text, state, reason, now, now))
+                "INSERT INTO prescriptions (id, received, state, reason, created, updated)"
+                " VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT(id) DO UPDATE SET received = excluded.received,"
+                " state = excluded.state, reason = excluded.reason, created = excluded.created,"
+                " updated = excluded.updated WHERE prescriptions.state = 'rejected'",
+                (prescription_id, text, state, reason, now, now))
+            if cur.rowcount == 1 and state == "rejected":
+                self._db.execute("INSERT INTO rejections (prescription_id, received, reason, time)"
+                                 " VALUES (?, ?, ?, ?)", (prescription_id, text, reason, now))
         return cur.rowcount == 1
+
+    def rejections(self, prescription_id: str | None = None) -> list[dict]:
+        """Every rejection, oldest first, with the prescription as received then."""
+        sql, args = "SELECT * FROM rejections", ()
+        if prescription_id is not None:
+            sql, args = sql + " WHERE prescription_id = ?", (prescription_id,)
+        rows = self._db.execute(sql + " ORDER BY id", args)
+        return [dict(r, received=json.loads(r["received"])) for r in rows]
 
     def set_prescription_state(self, prescription_id: str, state: str, reason: str = "") -> None:
         _check_state(state, PRESCRIPTION_STATES)

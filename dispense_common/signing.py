@@ -187,7 +187,8 @@ class Verifier:
     """Checks signatures against trusted public keys.
 
     `seen(nonce) -> bool` says whether a nonce was already used (for prescriptions the
-    ledger's `knows`); the caller records the nonce once it has accepted the message. Use one
+    ledger's `holds`: a prescription it rejected may come again, since it dispensed none of it);
+    the caller records the nonce once it has accepted the message. Use one
     Verifier per kind when the kinds keep their nonces in different places."""
 
     def __init__(self, trusted_keys: Mapping[str, Ed25519PublicKey],

@@ -147,7 +147,7 @@ class Dispatcher:
                 if refusal is not None:
                     self.publish_status(refusal)
                     return refusal
-            verdict = validate(raw, self.formulary, is_known=self.ledger.knows,
+            verdict = validate(raw, self.formulary, is_known=self.ledger.holds,
                                reserved=self.ledger.reserved_grams(), cell_load=self.cell_load,
                                tolerance_g=self.plan_config.tolerance_g())
             if not verdict.accepted:
@@ -172,10 +172,11 @@ class Dispatcher:
 
     def _remember_rejection(self, raw, prescription_id: str, update: StatusUpdate) -> None:
         """Keep rejected orders in the ledger too (an audit needs them), unless the id is
-        unusable (empty, or too long to store for every hostile message) or already taken (a
-        duplicate must not overwrite the original)."""
+        unusable (empty, or too long to store for every hostile message) or an accepted order's
+        (a duplicate must not overwrite the original). A rejected order may be sent again under
+        its id once what it was refused for is put right."""
         if (not prescription_id or len(prescription_id) > MAX_ID_LENGTH
-                or self.ledger.knows(prescription_id)):
+                or self.ledger.holds(prescription_id)):
             return
         try:
             received = Prescription.from_mapping(raw).to_dict()

@@ -160,7 +160,7 @@ class MasterNode(Node):
             self.get_logger().warning(
                 "AUTHENTICATION IS OFF: unsigned prescriptions are accepted (simulated cell only)")
             return None
-        verifier = Verifier.from_path(self._param("trusted_keys"), seen=self.ledger.knows)
+        verifier = Verifier.from_path(self._param("trusted_keys"), seen=self.ledger.holds)
         self.get_logger().info(f"authentication on; trusted keys from {self._param('trusted_keys')}")
 
         def authenticate(msg):

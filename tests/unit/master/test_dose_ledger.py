@@ -228,3 +228,15 @@ def test_a_prescription_is_planned_again_only_before_any_dose_left(ledger):
     ledger.dispatch("RX-1/0/0/0")
     with pytest.raises(LedgerError):  # one has gone to a device
         ledger.replan("RX-1", [goal("RX-1/0/0/0"), goal("RX-1/0/1/0")], "moved")
+
+
+def test_a_rejected_prescription_may_come_again_and_its_rejections_are_kept(ledger):
+    assert ledger.add_prescription("RX-2", {"id": "RX-2", "doses": 9}, state="rejected", reason="no stock")
+    assert ledger.knows("RX-2") and not ledger.holds("RX-2") and ledger.holds("RX-1")
+    assert ledger.add_prescription("RX-2", {"id": "RX-2", "doses": 9}, state="rejected", reason="still none")
+    assert ledger.add_prescription("RX-2", {"id": "RX-2", "doses": 7}, state="accepted")
+    assert ledger.prescription("RX-2")["state"] == "accepted" and ledger.prescription("RX-2")["received"]["doses"] == 7
+    assert not ledger.add_prescription("RX-2", {"id": "RX-2", "doses": 1}, state="rejected", reason="copy")
+    assert ledger.prescription("RX-2")["state"] == "accepted"
+    assert [(r["reason"], r["received"]["doses"]) for r in ledger.rejections("RX-2")] == [
+        ("no stock", 9), ("still none", 9)]

@@ -282,3 +282,17 @@ def test_a_prescription_is_not_moved_to_a_cell_whose_shelf_is_out_too(pharmacy):
     assert not any(s.code == "MOVED" for s in pharmacy.statuses)
     failed = pharmacy.ledger.records("RX-1")
     assert len(failed) == 1 and "not dispensed" in failed[0].error_text and "stall" in failed[0].error_text
+
+
+def test_a_prescription_rejected_while_no_cell_could_take_it_is_taken_when_sent_again(pharmacy):
+    pharmacy.d.set_cell_online("powder", False)
+    pharmacy.d.set_cell_online("powder_b", False)
+    refused = pharmacy.d.submit(granules("RX-9"))
+    assert refused.state == REJECTED and "send it again" in refused.reason
+    pharmacy.d.set_cell_online("powder", True)
+    again = pharmacy.d.submit(granules("RX-9"))
+    assert again.state == ACCEPTED, again.reason
+    assert pharmacy.d.submit(granules("RX-9")).code == "DUPLICATE_PRESCRIPTION"  # now it is a copy
+    pharmacy.answer()
+    assert pharmacy.final("RX-9").state == DONE
+    assert [r["reason"] for r in pharmacy.ledger.rejections("RX-9")] == [refused.reason]

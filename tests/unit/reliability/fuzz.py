@@ -267,7 +267,7 @@ class Intake:
         self.ledger = Ledger(":memory:")
         self.sent: list = []
         self.accepted = self.rejected = 0
-        auth = authenticator(signing.Verifier(TRUSTED_KEYS, seen=self.ledger.knows)) if signed else None
+        auth = authenticator(signing.Verifier(TRUSTED_KEYS, seen=self.ledger.holds)) if signed else None
         self.dispatcher = Dispatcher(formulary, self.ledger, lambda update: None, lambda record: None,
                                      self.sent.append, authenticate=auth)
 
