@@ -54,7 +54,8 @@ class Backend:
             timeout_s: float | None = None, **args) -> dict:
         """A long command: wait for its completion and return the DONE fields. Telemetry and
         events seen meanwhile go to on_event(Event) in the caller's thread. If `cancel` is set,
-        the controller is stopped (see _cancel) and DeviceError(CANCELLED) is raised; an ERR
+        or the command is still running after `timeout_s`, the controller is stopped (see
+        _stop_job) and DeviceError(CANCELLED) or DeviceError(TIMEOUT) is raised; an ERR
         completion raises DeviceError with the controller's code."""
         limit = self.long_timeout_s if timeout_s is None else timeout_s
         job = self._start(name, args)
@@ -72,16 +73,22 @@ class Backend:
                     if on_event is not None:
                         on_event(event)
                 if cancel is not None and cancel.is_set():
-                    return self._cancel(job)
+                    return self._stop_job(job, DeviceError(
+                        errors.CANCELLED, "stopped with ESTOP and RESET", self.label, name))
                 if self._now() > deadline:
-                    raise DeviceError(errors.TIMEOUT, f"not finished within {limit:g} s", self.label, name)
+                    # A host that gives up must not leave the controller working (a dose still
+                    # discharging) and refusing the next command as BUSY.
+                    return self._stop_job(job, DeviceError(
+                        errors.TIMEOUT, f"not finished within {limit:g} s; stopped with ESTOP and RESET",
+                        self.label, name))
         finally:
             self._finish(job)
 
-    def _cancel(self, job: Job) -> dict:
-        """No controller offers a gentler stop for its long commands, so cancelling means ESTOP,
-        waiting for the command to end, then RESET. If it finished before the stop took effect
-        its DONE fields are returned: the work was done and must be recorded."""
+    def _stop_job(self, job: Job, failure: DeviceError) -> dict:
+        """No controller offers a gentler stop for its long commands, so stopping one means ESTOP,
+        waiting for the command to end, then RESET; then `failure` is raised. If it finished
+        before the stop took effect its DONE fields are returned instead: the work was done and
+        must be recorded."""
         self.estop()
         deadline = self._now() + CANCEL_WAIT_S
         while self._now() < deadline:
@@ -92,7 +99,7 @@ class Backend:
             if event is not None and event.kind == "error":
                 break
         self.request("RESET")
-        raise DeviceError(errors.CANCELLED, "stopped with ESTOP and RESET", self.label, job.name)
+        raise failure
 
     def _start(self, name: str, args: dict) -> Job:
         raise NotImplementedError

@@ -40,6 +40,8 @@ MAX_LINE = 2048
 _NAME_RE = re.compile(r"[A-Z][A-Z0-9_]*\Z")
 _KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_.]*\Z")
 _HEADER_RE = re.compile(rb"(\d{1,5}) ([A-Z]+) ([A-Z][A-Z0-9_]*)")
+# ASCII digits only: str.isdigit() also accepts characters such as "²" that int() refuses.
+_SEQ_VALUE_RE = re.compile(r"[0-9]+\Z")
 # Characters a value may carry unquoted; anything else forces quoting.
 _PLAIN_VALUE_RE = re.compile(r"[!#%&'()+,\-./0-9:;<=>?@A-Z\[\]^_`a-z{|}~]+\Z")
 _ESCAPES = {'"': '\\"', "\\": "\\\\", "\n": "\\n", "\r": "\\r", "\t": "\\t"}
@@ -266,11 +268,24 @@ def event_frame(seq: int, event: Event) -> Frame:
     return Frame(seq, ftype, event.name, fields)
 
 
+def seq_field(frame: Frame, key: str) -> int:
+    """The seq number in field `key` of a frame; FrameError(BAD_FRAME) if the value is not one.
+    A CRC only proves the bytes arrived as sent, not that the sender wrote a number."""
+    value = frame.fields[key]
+    if not _SEQ_VALUE_RE.match(value):
+        raise FrameError(errors.BAD_FRAME, f"{key}={value!r} is not a seq number", frame.seq,
+                         frame.type, frame.name)
+    return int(value)
+
+
 def frame_event(frame: Frame) -> Event:
-    """Inverse of event_frame for device-originated frames."""
-    fields = dict(frame.fields)
-    req = fields.pop("req", None) if frame.type in (DONE, ERR) else None
-    return Event(_KIND_OF_TYPE[frame.type], frame.name, fields, int(req) if req is not None else None)
+    """Inverse of event_frame for device-originated frames. A completion whose req is not a
+    number raises FrameError(BAD_FRAME)."""
+    fields, req_id = dict(frame.fields), None
+    if frame.type in (DONE, ERR) and "req" in fields:
+        req_id = seq_field(frame, "req")
+        del fields["req"]
+    return Event(_KIND_OF_TYPE[frame.type], frame.name, fields, req_id)
 
 
 def nak_fields(code: int, text: str = "") -> dict:

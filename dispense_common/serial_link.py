@@ -250,7 +250,7 @@ class SerialLink:
             if data:
                 self._last_rx = time.monotonic()
                 for item in self._reader.feed(data):
-                    self._on_frame(item)
+                    self._on_frame_guarded(item)
 
     def _current_port(self) -> serial.Serial | None:
         with self._lock:
@@ -288,6 +288,20 @@ class SerialLink:
                 job.events.put(_CHECK)
             return
 
+    def _on_frame_guarded(self, item) -> None:
+        """_on_frame, but no single frame may end the reader thread: without it the link never
+        reconnects and every later command times out."""
+        try:
+            self._on_frame(item)
+        except protocol.FrameError as exc:
+            # CRC-valid but meaningless (req=x1): recover as from a damaged frame, by retrying
+            # the command it answers or asking RESULT.
+            log.warning("%s: %s in %s", self.port, exc.text, item)
+            self._on_frame(exc)
+        except Exception:
+            self.stats["bad_frames"] += 1
+            log.exception("%s: could not handle %s", self.port, item)
+
     def _on_frame(self, item) -> None:
         if isinstance(item, protocol.FrameError):
             self.stats["bad_frames"] += 1
@@ -305,7 +319,7 @@ class SerialLink:
                 waiter = self._waiters.get(item.seq)
                 if item.type == ACK and item.name == "ID" and "dseq" in item.fields:
                     # Synchronised here, in stream order, not when the caller sees the reply.
-                    self._expected_device_seq = int(item.fields["dseq"]) % protocol.SEQ_MOD
+                    self._expected_device_seq = protocol.seq_field(item, "dseq") % protocol.SEQ_MOD
             if waiter is not None and waiter.name == item.name:
                 waiter.replies.put(item)
             else:

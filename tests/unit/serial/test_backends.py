@@ -62,6 +62,34 @@ def test_sim_backend_cancel(sim):
     assert sim.firmware.truth() == []
 
 
+def test_sim_backend_timeout_stops_the_controller(sim):
+    with pytest.raises(DeviceError) as info:
+        sim.run("FILL", grams=10.0, dose="d1", timeout_s=5.0)
+    assert info.value.code == errors.TIMEOUT and info.value.command == "FILL" and "5 s" in info.value.text
+    assert sim.request("STATUS")["state"] == "idle"
+    assert sim.firmware.truth() == []
+    sim.run("FILL", grams=0.5, dose="d2")  # not refused as BUSY
+
+
+class CoastingFirmware(FakeFirmware):
+    """Latches ESTOP but lets the running command finish, like a stop that takes effect late."""
+
+    def handle(self, req_id, name, args):
+        if name == "ESTOP":
+            self._estop = True
+            return {}
+        return super().handle(req_id, name, args)
+
+
+def test_sim_backend_timeout_returns_a_completion_that_beat_the_stop():
+    with SimBackend(CoastingFirmware(seed=3)) as backend:
+        # 1 g takes 4.55 s: past the 4.0 s limit, within the stop's wait after it
+        done = backend.run("FILL", grams=1.0, dose="d1", timeout_s=4.0)
+        [delivery] = backend.firmware.truth()
+        assert float(done["grams"]) == pytest.approx(delivery["true_g"], abs=0.005)
+        assert backend.request("STATUS")["state"] == "idle"  # reset after the stop
+
+
 def test_sim_backend_with_rate_ticks_continuously():
     started = time.monotonic()
     backend = SimBackend(FakeFirmware(seed=3), rate=20.0)

@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from dispense_common import errors
+from dispense_common import errors, protocol
 from dispense_common.device import SerialBackend
 from dispense_common.errors import DeviceError
 from sim_hardware.pty_host import PtyHost
@@ -176,6 +176,58 @@ def test_garbage_between_frames_is_skipped(cell):
     thread.join(timeout=10)
     assert "value" in outcome, outcome
     assert backend.link.stats["bad_frames"] >= 2
+
+
+def send_frame(host, ftype, name, fields):
+    """A well-formed frame with a valid CRC, written to the host as if the controller sent it."""
+    host.send_raw("fake", protocol.encode(protocol.Frame(0, ftype, name, fields)))
+
+
+def assert_reader_still_serves(backend):
+    # The ECHO reply is written after the injected frame, so it is read after it, too.
+    assert backend.request("ECHO", a="1") == {"a": "1"}
+    assert backend.link._thread.is_alive()
+    assert backend.link.stats["bad_frames"] == 1 and backend.link.stats["disconnects"] == 0
+
+
+def test_completion_with_non_numeric_req_does_not_end_the_reader(cell):
+    host, backend, firmware = cell
+    thread, outcome = run_in_thread(backend.run, "FILL", grams=1.0, dose="d1")
+    time.sleep(0.05)
+    send_frame(host, protocol.DONE, "FILL", {"req": "x1"})
+    thread.join(timeout=10)
+    assert "value" in outcome, outcome
+    assert_reader_still_serves(backend)
+    assert executed(host, firmware, "FILL") == 1
+
+
+def test_id_reply_with_non_numeric_dseq_does_not_end_the_reader(cell):
+    host, backend, _ = cell
+    send_frame(host, protocol.ACK, "ID", {"device": "fake", "dseq": "zz"})
+    assert_reader_still_serves(backend)
+
+
+def test_reader_survives_any_failure_to_handle_a_frame(cell, monkeypatch):
+    host, backend, _ = cell
+    frame_event = protocol.frame_event
+
+    def fails_on_boom(frame):
+        if frame.name == "BOOM":
+            raise RuntimeError("handler bug")
+        return frame_event(frame)
+    monkeypatch.setattr(protocol, "frame_event", fails_on_boom)
+    send_frame(host, protocol.EVT, "BOOM", {})
+    assert_reader_still_serves(backend)
+
+
+def test_timeout_stops_the_controller(cell):
+    host, backend, firmware = cell
+    with pytest.raises(DeviceError) as info:
+        backend.run("FILL", grams=5.0, dose="d1", timeout_s=0.1)  # the fill needs ~1.1 s
+    assert info.value.code == errors.TIMEOUT and info.value.command == "FILL" and "0.1 s" in info.value.text
+    assert backend.request("STATUS")["state"] == "idle"
+    assert host.call(firmware.truth) == []
+    backend.run("FILL", grams=0.5, dose="d2")  # not refused as BUSY
 
 
 def test_added_latency_below_ack_timeout_needs_no_retransmit(cell):

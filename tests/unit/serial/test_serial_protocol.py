@@ -135,6 +135,16 @@ def test_telemetry_event_has_no_req():
     assert protocol.frame_event(frame) == tel
 
 
+@pytest.mark.parametrize("ftype", ["DONE", "ERR"])
+@pytest.mark.parametrize("req", ["x1", "", "-1", "1.5", "²"])  # "²".isdigit(), yet int("²") fails
+def test_completion_whose_req_is_not_a_number_is_a_bad_frame(ftype, req):
+    frame = protocol.decode(protocol.encode(Frame(9, ftype, "FILL", {"req": req, "code": "10"})))
+    with pytest.raises(FrameError) as info:
+        protocol.frame_event(frame)
+    assert info.value.code == errors.BAD_FRAME and "req" in info.value.text
+    assert (info.value.seq, info.value.type, info.value.name) == (9, ftype, "FILL")
+
+
 def test_encode_refuses_malformed_names():
     with pytest.raises(ValueError):
         protocol.encode(Frame(1, "CMD", "move", {}))
