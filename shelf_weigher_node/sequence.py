@@ -313,7 +313,12 @@ class _Steps:
     def make_safe(self) -> None:
         """After a failure or cancel: platform in, guide back in front of the lift."""
         try:
-            if self.extended:
+            if not self.driver.status().homed:
+                # A cancel stops a running axis by ESTOP, which loses its position (the platform
+                # may stand half out): homing resets the controller and retracts the platform
+                # before the guide moves.
+                self.took(self.seq.home())
+            elif self.extended:
                 self.driver.retract()
             self.driver.move_to(LIFT_SLOT, self.req.profile, timeout_s=self.seq.move_timeout_s)
         except DeviceError as exc:
