@@ -20,6 +20,8 @@ from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Callable
 
+import math
+
 import numpy as np
 
 # Claw opening range (sim_hardware/herbs.py states the mechanism; repeated here so the node needs no sim).
@@ -143,7 +145,8 @@ def _least_squares(samples) -> tuple[float, float, float]:
     if len(g) < 2 or np.ptp(g) == 0:
         raise ValueError("least squares needs two distinct grams values at least")
     a, b = np.polyfit(g, w, 1)
-    fit = 1 - float(((w - (a * g + b)) ** 2).sum()) / float(((w - w.mean()) ** 2).sum())
+    spread = float(((w - w.mean()) ** 2).sum())  # zero when every grasp had one width
+    fit = 1 - float(((w - (a * g + b)) ** 2).sum()) / spread if spread > 0 else math.nan
     return float(a), float(b), fit
 
 
@@ -266,7 +269,12 @@ class AdaptiveWidth(WidthModel):
         Pphi = self.P @ phi
         gain = Pphi / (self.lam * self.noise_g ** 2 + phi @ Pphi)
         self.theta = self.theta + gain * (sample.grams - phi @ self.theta)
-        self.P = (self.P - np.outer(gain, Pphi)) / self.lam
+        # Forgetting inflates P along what the grasps do not excite (a fill that always reads
+        # 1.0) and rounding breaks its symmetry: kept symmetric and no looser than the prior,
+        # or after a thousand grasps the widths go erratic, then NaN.
+        P = (self.P - np.outer(gain, Pphi)) / self.lam
+        ev, V = np.linalg.eigh(0.5 * (P + P.T))
+        self.P = (V * np.clip(ev, 1e-12, self.prior_scale)) @ V.T
 
     def params(self):
         return {"theta": self.theta.tolist(), "P": self.P.tolist(), "fill0": self.fill0, "bed0": self.bed0,

@@ -89,9 +89,12 @@ class PacketFiller:
         start_t = self._status_t()
         out = PacketOutcome()
         try:
-            if req.method not in calibration.METHODS or req.drawer not in self.slots or not req.target_g > 0:
+            # A threshold as large as the target would pass an empty packet as within it.
+            if req.method not in calibration.METHODS or req.drawer not in self.slots \
+                    or not 0 < req.threshold_g < req.target_g:
                 raise DeviceError(INVALID_GOAL, f"goal for {req.drawer!r} (method {req.method!r}, "
-                                                f"{req.target_g} g) is not one this cell can serve")
+                                                f"{req.target_g} g within {req.threshold_g} g) is not one "
+                                                "this cell can serve")
             model = self.model_for(req.herb_code, req.method)
             self.journal.start(req.dose_id)
             ours = req.method == "ours"

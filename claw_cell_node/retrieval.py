@@ -120,7 +120,7 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
         cell.place()
         reading = cell.weigh(park_over=drawer if strategy.overlap else None)
         carried = False
-    holding_g = 0.0  # grams the claw took back from this packet's pan
+    holding = False  # the claw holds what it took back from this packet's pan
     while True:
         error = reading - target_g
         within = abs(error) <= strategy.threshold_g
@@ -128,21 +128,21 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             break
         if strategy.skip_futile and error < 0 and _smallest_grasp_g(model) - (-error) > -error:
             break
-        if holding_g > 0:  # the claw must be empty to grasp or scoop again: the excess goes home
+        if holding:  # the claw must be empty to grasp or scoop again: the excess goes home
             cell.return_to(drawer)
-            holding_g = 0.0
+            holding = False
         if error < 0:
             reading = _grasp_more(cell, drawer, -error, reading, model, strategy, out)
             grasps += 1
         else:
-            before = reading
-            took = cell.remove(strategy.remove_gain * error)
+            # Whether the claw holds herbs is the controller's word, not the pan's drop: a
+            # fragment the scale's 0.1 g step hides is still in the jaws.
+            holding = cell.remove(strategy.remove_gain * error)
             reading = cell.weigh()
             removals += 1
-            holding_g += max(0.0, before - reading) if took else 0.0
     # Keep the last packet's excess for the drawer, an earlier packet's for the next pan.
     cell.pour(packet, dose, wait=not (strategy.overlap and not last))
-    carried = holding_g > 0
+    carried = holding
     if carried and last:
         cell.return_to(drawer)
         carried = False

@@ -120,6 +120,8 @@ def find_grasp(left: np.ndarray, right: np.ndarray, k: Intrinsics, camera_to_arm
             return np.min(np.linalg.norm(avoid - centre, axis=1))
         rois = [max(rois, key=clearance)]
     roi, fill = rois[0]
+    if fill <= 0:
+        raise ValueError("no herb in view: the drawer is empty, or its HSV range does not match the herb")
     gl = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
     gr = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
     min_disp = int(np.floor(stereo.disparity_from_depth(depth_range_mm[1], k)))

@@ -153,3 +153,23 @@ def test_an_ours_calibration_of_another_form_is_refused_by_name():
     stored["theta"] = stored["theta"] + [0.0]
     with pytest.raises(ValueError, match="5 terms.*calibration again"):
         cal.model_from_dict(stored)
+
+
+@pytest.mark.parametrize("fills", ["varied", "always full"])
+def test_ours_stays_sound_over_a_cells_lifetime_of_grasps(fills):
+    """Forgetting inflates the covariance along what the grasps do not excite; unchecked, the
+    widths went erratic after about a thousand grasps and NaN after some more."""
+    rng = np.random.default_rng(0)
+    m = cal.AdaptiveWidth().fit([GraspSample(w, w / 5 + rng.normal(0, 0.7), None, 0.9, 30.0)
+                                 for w in np.linspace(40, 115, 16)])
+    for _ in range(5000):
+        w = rng.uniform(10, 70)
+        fill = 1.0 if fills == "always full" else rng.uniform(0.8, 1.0)
+        m.update(GraspSample(w, w / 5 + rng.normal(0, 0.7), None, fill, rng.uniform(20, 40)))
+    assert np.allclose(m.P, m.P.T) and np.all(np.linalg.eigvalsh(m.P) <= m.prior_scale + 1e-9)
+    assert m.width_for(6.0, {"fill": 0.9, "bed_mm": 30.0}) == pytest.approx(30.0, abs=3.0)
+
+
+def test_least_squares_of_grasps_at_one_width_only_has_no_r_squared():
+    fitted = cal.LeastSquares().fit([GraspSample(40.0, g) for g in (5.0, 6.0, 7.0)])
+    assert fitted.a == pytest.approx(0.0) and fitted.b == pytest.approx(40.0)

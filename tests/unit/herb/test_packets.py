@@ -157,3 +157,12 @@ def test_a_new_herb_closes_the_drawer_a_herb_whose_last_packet_never_came_left_o
     out = filler.fill(nxt, threading.Event())
     assert out.error_code == 0 and abs(out.measured_g - 9.4) <= 2.0, out.error_msg
     assert_safe(driver)
+
+
+@pytest.mark.parametrize("threshold_g", [9.4, 12.0, 0.0, -1.0, float("nan")])
+def test_a_threshold_that_could_pass_an_empty_packet_is_refused(cell, threshold_g):
+    filler, driver, _, _ = cell
+    out = filler.fill(request(0, threshold_g=threshold_g), threading.Event())
+    assert out.error_code == FillPacketWithHerb.Result.INVALID_GOAL and "within" in out.error_msg, out.error_msg
+    assert out.grasps == 0
+    assert_safe(driver)

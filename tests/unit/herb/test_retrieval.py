@@ -154,3 +154,23 @@ def test_the_model_sees_the_scanned_grasp_point():
             return super().width_for(grams, features)
     dispense_herb(ScriptedCell([9.0]), "d0", 9.0, [0], Noting(5.0, 10.0), PAPER)
     assert seen == [None, {"fill": 1.0, "bed_mm": 25.0, "x_mm": 70.0, "y_mm": 85.0}]
+
+
+def test_herbs_the_scale_cannot_see_taken_back_still_go_home():
+    """Scoops of fragments the pan's 0.1 g step hides: the controller says the claw holds them,
+    so they go back to the drawer before the next scoop (the controller refuses one with a
+    loaded claw) and after the last packet, none carried off with the claw."""
+    class TinyScoops(ScriptedCell):
+        def weigh(self, park_over=None):
+            self._step("weigh")
+            return round(self.pan, 1)
+
+        def remove(self, grams):
+            assert self.claw == 0, "the claw already holds herbs"
+            self._step("remove", round(grams, 2))
+            self.pan, self.claw = self.pan - 0.04, 0.04
+            return True
+    cell = TinyScoops([11.5])
+    out = dispense_herb(cell, "d0", 9.0, [0], MODEL, PAPER)
+    assert out.packets[0].removals > 1 and cell.claw == 0.0
+    assert cell.packets[0] + cell.drawer_back == pytest.approx(11.5)

@@ -4,6 +4,8 @@ Bounds, from rendered drawers of all six herbs: the ROI's stereo depth lies with
 true mean depth of the ROI (patch matching locks on the uppermost pieces, about 2 mm high on
 average), its fill within 0.15 of the true herb coverage (drawer walls share some herbs' hues).
 """
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -91,3 +93,13 @@ def test_rendered_drawer_depth_and_fill_against_truth(key):
     # The target is inside the drawer, where the claw's jaws fit, and on the bed.
     assert CLAW_BREADTH_MM / 2 - 2 <= p_drawer[0] <= DRAWER_W_MM - CLAW_BREADTH_MM / 2 + 2
     assert 0 < p_drawer[2] < DRAWER_DEPTH_MM
+
+
+def test_a_drawer_with_no_herb_in_view_is_a_failure_not_a_blind_grasp():
+    """An HSV range that misses the herb (or an empty drawer) leaves no herb pixel: the densest
+    ROI would be the first one scanned, near a corner, and the claw would grasp there blind."""
+    drawer = Drawer(HERBS["barbary_wolfberry"], 300.0, np.random.default_rng(1))
+    wrong = dataclasses.replace(drawer.herb, hsv_lo=(100, 200, 200), hsv_hi=(110, 255, 255))
+    drawer.herb = wrong
+    with pytest.raises(ValueError, match="no herb in view"):
+        _scene(drawer, kin.DrawerSlot(1), 2)
