@@ -87,7 +87,8 @@ class ClawCellNode(DeviceNode):
         self.driver.home()
         self._server = ActionServer(
             self, FillPacketWithHerb, "fill_packet_with_herb", execute_callback=self._execute,
-            goal_callback=lambda _: GoalResponse.ACCEPT, cancel_callback=self.on_cancel_request,
+            goal_callback=lambda _: GoalResponse.ACCEPT if self.serving else GoalResponse.REJECT,
+            cancel_callback=self.on_cancel_request,
             callback_group=self._group)
 
     def deactivate_device(self):
@@ -170,7 +171,8 @@ class ClawCellNode(DeviceNode):
                 result = self._fill(goal, goal_handle, cancel)
             finally:
                 self.set_busy(False)
-        return self.end_goal(goal_handle, result)
+            # Settled while its flag is held, so a node stopping waits for the answer.
+            return self.end_goal(goal_handle, result)
 
     def _fill(self, goal, goal_handle, cancel: threading.Event) -> Result:
         request = PacketRequest(

@@ -39,6 +39,7 @@ TELEMETRY = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
 # How long a node that stops serving waits for its goals to make the mechanism safe: within the
 # launcher's 10 s between SIGTERM and SIGKILL (dispense_tools/launcher.py).
 GOAL_STOP_WAIT_S = 8.0
+RESULT_SEND_S = 0.2  # wall seconds for the executor to send the results of goals just stopped
 
 
 class DeviceNode(LifecycleNode):
@@ -75,6 +76,7 @@ class DeviceNode(LifecycleNode):
         self.last_error = ""
         self.last_error_code = 0
         self._activation_fault = False  # FAULT because the last activation failed
+        self.serving = False  # active and taking goals; False from the moment it begins to stop
         self._lock = threading.Lock()
         # state and last error change from action threads and from the driver's reader thread
         # (a shelf's spoon watch); each change and the status it publishes go together
@@ -126,6 +128,8 @@ class DeviceNode(LifecycleNode):
         key = bytes(goal_handle.goal_id.uuid)
         with self._lock:
             flag = self._cancels.setdefault(key, threading.Event())
+            if not self.serving:  # accepted as the node began to stop: stopped at once
+                flag.set()
         try:
             yield flag
         finally:
@@ -160,19 +164,25 @@ class DeviceNode(LifecycleNode):
         would drop it unanswered, and a port closed under it would leave the mechanism wherever
         it was (a platform out, a drawer open)."""
         with self._lock:
-            flags = list(self._cancels.values())
-        if not flags:
+            self.serving = False
+            count = len(self._cancels)
+        if not count:
             return
-        self.get_logger().warning(f"{why}: stopping the {len(flags)} goal(s) in progress")
-        for flag in flags:
-            flag.set()
+        self.get_logger().warning(f"{why}: stopping the {count} goal(s) in progress")
         deadline = time.monotonic() + GOAL_STOP_WAIT_S
         while time.monotonic() < deadline:
             with self._lock:
                 if not self._cancels:
-                    return
+                    break
+                for flag in self._cancels.values():  # a goal accepted meanwhile is stopped too
+                    flag.set()
             time.sleep(0.05)
-        self.get_logger().error(f"{why}: goal(s) still in progress after {GOAL_STOP_WAIT_S:g} s")
+        else:
+            self.get_logger().error(f"{why}: goal(s) still in progress after {GOAL_STOP_WAIT_S:g} s")
+            return
+        # The work has settled its goals; rclpy sends their results from the executor once the
+        # execute callbacks return, and a server destroyed before that drops them.
+        time.sleep(RESULT_SEND_S)
 
     def destroy_node(self):
         self.stop_goals("node stopping")
@@ -243,9 +253,11 @@ class DeviceNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
+        self.serving = True  # before the action servers appear: their first goal is served
         try:
             self.activate_device()
         except Exception as exc:  # as in on_configure
+            self.serving = False
             self._fail(f"activation failed: {exc}", exc)
             self._activation_fault = True
             return TransitionCallbackReturn.FAILURE
@@ -277,6 +289,11 @@ class DeviceNode(LifecycleNode):
 
     def on_shutdown(self, state):
         self.stop_goals("shutting down")
+        if self.driver is not None:  # shut down from active or inactive: the servers go too
+            try:
+                self.deactivate_device()
+            except Exception as exc:
+                self.get_logger().warning(f"shutting down: {exc}")
         self._close_backend()
         return TransitionCallbackReturn.SUCCESS
 

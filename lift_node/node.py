@@ -7,7 +7,7 @@ telemetry, status and diagnostics. Scheduling is lift_node.bowl (ROS-free).
 import threading
 
 import rclpy
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
@@ -51,7 +51,7 @@ class LiftNode(DeviceNode):
         # Served only while active (see the shelf weigher).
         self._server = ActionServer(
             self, BringBowlToShelf, "bring_bowl_to_shelf", execute_callback=self._execute,
-            goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+            goal_callback=self._on_goal, cancel_callback=self.on_cancel_request,
             callback_group=self._group)
 
     def deactivate_device(self):
@@ -77,17 +77,19 @@ class LiftNode(DeviceNode):
                 "bowl": self.schedule.bowl.bowl_id if self.schedule.bowl else "none"}
 
     def _on_goal(self, goal):
-        if self.driver is None or not 1 <= goal.shelf <= self.param("shelves"):
+        if not self.serving or not 1 <= goal.shelf <= self.param("shelves"):
             self.get_logger().warning(f"refusing bowl request for shelf {goal.shelf}")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
     def _execute(self, goal_handle):
+        with self.cancel_flag(goal_handle) as cancel:
+            return self.end_goal(goal_handle, self._bring(goal_handle, cancel))
+
+    def _bring(self, goal_handle, cancel) -> Result:
         goal = goal_handle.request
-        ahead = self.schedule.wait_turn(goal.shelf, goal.prescription_id,
-                                        cancelled=lambda: goal_handle.is_cancel_requested)
+        ahead = self.schedule.wait_turn(goal.shelf, goal.prescription_id, cancelled=cancel.is_set)
         if ahead < 0:
-            goal_handle.canceled()
             return Result(error_code=Result.CANCELLED, error_msg="cancelled while waiting")
         goal_handle.publish_feedback(BringBowlToShelf.Feedback(
             position_mm=self._position_mm, queue_position=ahead))
@@ -96,21 +98,19 @@ class LiftNode(DeviceNode):
             with self._motion:
                 self.set_busy(True)
                 # Shelves are numbered from 1 (lowest); the controller counts its switches from 0.
+                # A cancel lets the move end: an ESTOP would lose the lift's position.
                 moved = self.driver.move_to_shelf(goal.shelf - 1, self.param("profile"))
-            if goal_handle.is_cancel_requested:  # the shelf gave up waiting: it will not pour
-                self.schedule.abandon(goal.shelf)
-                goal_handle.canceled()
-                return Result(error_code=Result.CANCELLED, error_msg=f"cancelled; the lift is at shelf {goal.shelf}",
-                              position_mm=moved.mm)
-        except DeviceError as exc:
+        except Exception as exc:  # a DeviceError, or the driver gone with the node stopping
+            # The lift is this shelf's from its turn on: a move that failed must free it.
             self.schedule.abandon(goal.shelf)
-            self.record_error(exc)
-            goal_handle.abort()
-            return Result(error_code=exc.code if exc.code < 50 else Result.DEVICE_FAULT,
-                          error_msg=f"lift to shelf {goal.shelf}: {exc}")
+            code = exc.code if isinstance(exc, DeviceError) and exc.code < 50 else Result.DEVICE_FAULT
+            return Result(error_code=code, error_msg=f"lift to shelf {goal.shelf}: {exc}")
         finally:
             self.set_busy(False)
-        goal_handle.succeed()
+        if cancel.is_set():  # the shelf gave up waiting: it will not pour
+            self.schedule.abandon(goal.shelf)
+            return Result(error_code=Result.CANCELLED, error_msg=f"cancelled; the lift is at shelf {goal.shelf}",
+                          position_mm=moved.mm)
         return Result(error_code=Result.NONE, position_mm=moved.mm)
 
     def _on_release(self, request, response):

@@ -160,7 +160,7 @@ class ShelfWeigherNode(DeviceNode):
 
     # -- action -------------------------------------------------------------------------
     def _on_goal(self, goal: Goal):
-        if self.sequence is None:
+        if self.sequence is None or not self.serving:
             self.get_logger().warning(f"refusing {goal.dose_id}: shelf not active")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT

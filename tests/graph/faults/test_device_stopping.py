@@ -1,0 +1,78 @@
+"""Device nodes that stop serving answer every goal first: the lift's queued bowl requests when
+it is deactivated (they were left running, blind to the stop, and one then held the lift for
+good), and a goal that arrives while a node is stopping. One lift node and a client node in this
+process, on a simulated controller in process, on a domain of their own."""
+import threading
+import time
+
+import pytest
+import rclpy
+from action_msgs.msg import GoalStatus
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from dispense_msgs.action import BringBowlToShelf
+from lift_node.node import LiftNode
+from tests.ros_graph import fresh_domain_id, wait_until
+
+pytestmark = pytest.mark.timeout(90)
+Result = BringBowlToShelf.Result
+
+
+@pytest.fixture
+def graph():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    lift = LiftNode(context=context, namespace="/lift", parameter_overrides=[
+        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
+        Parameter("sim_device", value="lift"), Parameter("autostart", value=False)])
+    client = Node("stopping_test", context=context)
+    executor = MultiThreadedExecutor(num_threads=8, context=context)
+    executor.add_node(lift)
+    executor.add_node(client)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        action = ActionClient(client, BringBowlToShelf, "/lift/bring_bowl_to_shelf")
+        assert action.wait_for_server(timeout_sec=20.0)
+        yield lift, action
+    finally:
+        executor.shutdown()
+        lift.destroy_node()
+        client.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=5)
+
+
+def send(action, shelf, dose_id):
+    sent = action.send_goal_async(BringBowlToShelf.Goal(shelf=shelf, prescription_id="RX-1", dose_id=dose_id))
+    assert wait_until(sent.done, 20.0)
+    return sent.result()
+
+
+def test_deactivating_the_lift_answers_its_queued_bowl_requests_and_frees_it(graph):
+    lift, action = graph
+    first = send(action, 1, "d1")
+    done = first.get_result_async()
+    assert wait_until(done.done, 30.0) and done.result().result.error_code == Result.NONE
+    assert lift.schedule.held_by == 1  # shelf 1 pours; shelf 2 waits its turn
+    waiting = send(action, 2, "d2")
+    assert waiting.accepted
+    answer = waiting.get_result_async()
+    time.sleep(0.5)
+    assert lift.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+    assert wait_until(answer.done, 10.0), "the queued request was left unanswered"
+    assert answer.result().status == GoalStatus.STATUS_ABORTED
+    assert answer.result().result.error_code == Result.CANCELLED
+    assert lift.schedule.queue_length() == 0
+
+
+def test_a_goal_that_comes_while_the_node_stops_is_refused(graph):
+    lift, action = graph
+    lift.serving = False  # as from the first moment of stop_goals
+    assert not send(action, 1, "d1").accepted
