@@ -12,6 +12,7 @@ import time
 import uuid
 
 import rclpy
+from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -292,15 +293,9 @@ class MasterNode(Node):
 
     def _on_result(self, goal, future):
         wrapped = future.result()
-        r = wrapped.result
-        self._finish(goal, DeviceResult(
-            error_code=r.error_code, error_msg=r.error_msg, measured_g=r.measured_g,
-            discharge_time_s=getattr(r, "discharge_time_s", 0.0), fine_from_s=getattr(r, "fine_from_s", 0.0),
-            device_time_s=r.device_time_s,
-            grasps=getattr(r, "grasps", 0), container_tag=r.container_tag,
-            device=f"/{goal.queue}", start=self._started.pop(goal.dose_id, 0.0),
-            end=self.get_clock().now().nanoseconds / 1e9,
-            cancelled=r.error_code == errors.CANCELLED))
+        self._finish(goal, device_result(goal, wrapped.status, wrapped.result, self.dispatcher.unsent_result,
+                                         self._started.pop(goal.dose_id, 0.0),
+                                         self.get_clock().now().nanoseconds / 1e9))
 
     def _finish(self, goal, result: DeviceResult):
         if result.error_code:
@@ -435,6 +430,20 @@ class MasterNode(Node):
         self.formulary.close()
         self.ledger.close()
         super().destroy_node()
+
+
+def device_result(goal, status: int, r, unknown, start: float, end: float) -> DeviceResult:
+    """A device action's answer to `goal` as the dispatcher takes it. A goal that did not succeed
+    and names no error (a device whose execute callback raised: rclpy aborts it with an empty
+    result; a goal its server lost) says nothing of what reached the bowl or the packet: that is
+    `unknown(goal, why, sent=True)`, not 0 g dispensed."""
+    if status != GoalStatus.STATUS_SUCCEEDED and not r.error_code:
+        return unknown(goal, f"{goal.queue} ended the goal (status {status}) without a result", sent=True)
+    return DeviceResult(
+        error_code=r.error_code, error_msg=r.error_msg, measured_g=r.measured_g,
+        discharge_time_s=getattr(r, "discharge_time_s", 0.0), fine_from_s=getattr(r, "fine_from_s", 0.0),
+        device_time_s=r.device_time_s, grasps=getattr(r, "grasps", 0), container_tag=r.container_tag,
+        device=f"/{goal.queue}", start=start, end=end, cancelled=r.error_code == errors.CANCELLED)
 
 
 def main(args=None):
