@@ -4,7 +4,7 @@ ROS 2 launch is the usual tool for this; this launcher needs nothing but Python 
 runs where launch is not installed. It reads a cell file (config/example_cell.yaml), starts the
 simulated hardware first when the cell is simulated (its firmware models on pseudo-terminals),
 then one process per device node, the master and the recorder, and stops them all in reverse
-order on Ctrl-C or SIGTERM.
+order on Ctrl-C or SIGTERM, the recorder last.
 
     python -m dispense_tools.launcher --config config/example_cell.yaml [--rate 30] [--bag runs/x]
 
@@ -159,17 +159,29 @@ class Launcher:
         return "\n".join(parts)
 
     def stop(self, grace_s: float = 10.0) -> None:
-        # A second Ctrl-C must not abandon children half-stopped.
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        for label, proc in reversed(self.procs):
+        # A second Ctrl-C must not abandon children half-stopped (for as long as this runs).
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            # The recorder last: what the others publish as they stop (a dose stopped half-way,
+            # its record, the prescription's status) belongs in the bag.
+            self._terminate([p for p in reversed(self.procs) if p[0] != "recorder"], grace_s)
+            self._terminate([p for p in self.procs if p[0] == "recorder"], grace_s)
+            self.procs.clear()
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
+
+    @staticmethod
+    def _terminate(procs, grace_s: float) -> None:
+        for label, proc in procs:
             if proc.poll() is None:
                 try:
                     os.killpg(proc.pid, signal.SIGTERM)  # SIGINT may be ignored in a background job
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + grace_s
-        for label, proc in reversed(self.procs):
+        for label, proc in procs:
             try:
                 proc.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -178,7 +190,6 @@ class Launcher:
                 except ProcessLookupError:
                     pass
                 proc.wait(timeout=5)
-        self.procs.clear()
 
 
 @contextlib.contextmanager

@@ -50,6 +50,7 @@ DRAIN_LIMIT = 100
 DISCOVERY_PERIOD_S = 0.1  # rosbag2 record --polling-interval default, 100 ms
 # assumption: a crash loses at most about one second of telemetry (sync topics lose nothing).
 FLUSH_PERIOD_S = 1.0
+DRAIN_S = 0.5  # wall seconds of receiving after a stop
 
 
 def glob_to_regex(pattern: str) -> re.Pattern:
@@ -219,6 +220,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         while not stop:
             executor.spin_once(timeout_sec=0.1)
+        # What was published just before the stop is still on its way (a stopping cell's last
+        # dose records): take it before closing the bag.
+        end = time.monotonic() + DRAIN_S
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
     finally:
         executor.shutdown()
         node.destroy_node()
