@@ -91,8 +91,8 @@ class PacketFiller:
         try:
             # A threshold as large as the target would pass an empty packet as within it.
             if req.method not in calibration.METHODS or req.drawer not in self.slots \
-                    or not 0 < req.threshold_g < req.target_g:
-                raise DeviceError(INVALID_GOAL, f"goal for {req.drawer!r} (method {req.method!r}, "
+                    or not 0 < req.threshold_g < req.target_g or not req.dose_id.strip() or "\n" in req.dose_id:
+                raise DeviceError(INVALID_GOAL, f"goal {req.dose_id!r} for {req.drawer!r} (method {req.method!r}, "
                                                 f"{req.target_g} g within {req.threshold_g} g) is not one "
                                                 "this cell can serve")
             model = self.model_for(req.herb_code, req.method)

@@ -178,6 +178,8 @@ class _Steps:
 
     def validate(self) -> None:
         r = self.req
+        if not r.dose_id.strip() or "\n" in r.dose_id:  # the journal and the records key on it
+            raise SequenceError(INVALID_GOAL, f"dose id {r.dose_id!r} is not one non-empty line")
         if not 1 <= r.slot <= self.seq.slots:
             raise SequenceError(INVALID_GOAL, f"slot {r.slot} is not on shelf {self.seq.shelf} "
                                               f"(1..{self.seq.slots})")

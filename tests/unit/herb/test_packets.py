@@ -166,3 +166,10 @@ def test_a_threshold_that_could_pass_an_empty_packet_is_refused(cell, threshold_
     assert out.error_code == FillPacketWithHerb.Result.INVALID_GOAL and "within" in out.error_msg, out.error_msg
     assert out.grasps == 0
     assert_safe(driver)
+
+
+def test_a_goal_without_a_usable_dose_id_is_refused(cell):
+    filler, driver, _, _ = cell
+    out = filler.fill(request(0, dose_id=""), threading.Event())
+    assert out.error_code == FillPacketWithHerb.Result.INVALID_GOAL, out.error_msg
+    assert_safe(driver)
