@@ -91,6 +91,7 @@ class VisionNode(Node):
         cam = self._param("camera_namespace")
         self._pair = {}
         self._pair_count = 0
+        self._matched = None  # the newest left and right images of one stamp
         self._pair_time: float | None = None  # time.monotonic() of the last pair
         self._cv = threading.Condition()
         self._started = time.monotonic()
@@ -122,6 +123,9 @@ class VisionNode(Node):
             self._pair[side] = msg
             if "left" in self._pair and "right" in self._pair and \
                     self._pair["left"].header.stamp == self._pair["right"].header.stamp:
+                # Kept as a pair: a streaming camera's next left image may come before a request
+                # reads this one, and must not be matched with this right one.
+                self._matched = (self._pair["left"], self._pair["right"])
                 self._pair_count += 1
                 self._pair_time = time.monotonic()
                 self._cv.notify_all()
@@ -147,7 +151,7 @@ class VisionNode(Node):
             if not self._cv.wait_for(lambda: self._pair_count > seen and len(self._info) == 2,
                                      self._param("image_timeout_s")):
                 raise RuntimeError("no fresh stereo pair from the camera")
-            return self._pair["left"], self._pair["right"]
+            return self._matched
 
     def _find(self, request, response):
         self._answer(request, response)

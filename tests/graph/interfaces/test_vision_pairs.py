@@ -1,0 +1,48 @@
+"""The vision node matches its stereo pairs by stamp: a streaming camera's next left image,
+arriving before a request reads the pair, is not taken with the previous right one. One vision
+node in this process, fed directly (no camera on the graph), on a domain of its own."""
+import threading
+
+import pytest
+import rclpy
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import CameraInfo, Image
+
+from tests.ros_graph import fresh_domain_id
+from vision_node.node import VisionNode
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def image(sec: int) -> Image:
+    msg = Image(encoding="bgr8", height=1, width=1, step=3, data=bytes(3))
+    msg.header.stamp = Time(sec=sec)
+    return msg
+
+
+def test_a_request_gets_a_left_and_right_image_of_one_stamp():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    node = VisionNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("capture_service", value="")])
+    try:
+        for side in ("left", "right"):
+            node._on_info(side, CameraInfo())
+        got, waiting, wait_for = [], threading.Event(), node._cv.wait_for
+
+        def waits(predicate, timeout):
+            waiting.set()
+            return wait_for(predicate, timeout)
+        node._cv.wait_for = waits
+        reader = threading.Thread(target=lambda: got.append(node._fresh_pair()))
+        reader.start()
+        assert waiting.wait(10)
+        node._on_image("left", image(1))
+        with node._cv:  # the newest left image comes before the request has read the pair
+            node._on_image("right", image(1))
+            node._on_image("left", image(2))
+        reader.join(timeout=10)
+        left, right = got[0]
+        assert left.header.stamp == right.header.stamp == Time(sec=1)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
