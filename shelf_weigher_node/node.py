@@ -131,7 +131,12 @@ class ShelfWeigherNode(DeviceNode):
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift action server not available")
         goal = BringBowlToShelf.Goal(shelf=self.param("shelf"), prescription_id=prescription_id,
                                      dose_id=dose_id)
-        handle = _wait(self._lift.send_goal_async(goal), self.param("lift_timeout_s"), cancel)
+        sent = self._lift.send_goal_async(goal)
+        handle = _wait(sent, self.param("lift_timeout_s"), cancel)
+        if handle is None:
+            # Given up before the lift answered: the goal may still reach it, and would bring
+            # the lift here to hold for a shelf that will not pour. Take it back when it does.
+            sent.add_done_callback(lambda future: self._take_back(future, dose_id))
         if handle is not None and handle.accepted:
             wrapped = _wait(handle.get_result_async(), self.param("lift_timeout_s"), cancel)
             if wrapped is None:
@@ -149,6 +154,13 @@ class ShelfWeigherNode(DeviceNode):
         if wrapped.status != GoalStatus.STATUS_SUCCEEDED or wrapped.result.error_code:
             raise SequenceError(Result.LIFT_UNAVAILABLE,
                                 f"lift failed: {wrapped.result.error_msg or 'no reason given'}")
+
+    def _take_back(self, sent, dose_id: str) -> None:
+        handle = sent.result()
+        if handle.accepted:
+            handle.cancel_goal_async()
+            self._release.call_async(ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id,
+                                                         medicine="", grams=0.0))
 
     def _release_bowl(self, dose_id: str, medicine: str, grams: float) -> None:
         request = ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id, medicine=medicine,

@@ -94,11 +94,13 @@ def test_deactivating_the_shelf_mid_dose_answers_the_goal_first(tmp_path):
 
 
 @contextlib.contextmanager
-def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.Event, releases: list):
-    """A stand-in lift on its own executor: it accepts the bowl request, and succeeds only once
-    the test has cancelled the shelf's dose, refusing the shelf's cancel as too late."""
+def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.Event, releases: list,
+                                          accept_late: bool = False):
+    """A stand-in lift on its own executor: it accepts the bowl request (with accept_late, only
+    once the test has cancelled the shelf's dose), and succeeds only once the test has cancelled
+    the shelf's dose, refusing the shelf's cancel as too late."""
     import rclpy
-    from rclpy.action import ActionServer, CancelResponse
+    from rclpy.action import ActionServer, CancelResponse, GoalResponse
     from rclpy.callback_groups import ReentrantCallbackGroup
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.node import Node
@@ -117,13 +119,20 @@ def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.E
         goal_handle.succeed()
         return BringBowlToShelf.Result(error_code=BringBowlToShelf.Result.NONE)
 
+    def on_goal(_):
+        if accept_late:
+            cancelled.wait(60.0)
+            time.sleep(0.3)  # the shelf has given up waiting for this answer
+        return GoalResponse.ACCEPT
+
     def release(request, response):
         releases.append(request)
         response.success = True
         return response
 
     server = ActionServer(node, BringBowlToShelf, "bring_bowl_to_shelf", execute_callback=execute,
-                          cancel_callback=lambda _: CancelResponse.REJECT, callback_group=group)
+                          goal_callback=on_goal, cancel_callback=lambda _: CancelResponse.REJECT,
+                          callback_group=group)
     node.create_service(ReleaseBowl, "release_bowl", release, callback_group=group)
     executor = MultiThreadedExecutor(num_threads=4, context=context)
     executor.add_node(node)
@@ -140,15 +149,17 @@ def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.E
         spinner.join(timeout=5)
 
 
-def test_a_shelf_cancelled_as_the_lift_arrives_frees_the_lift(tmp_path):
+@pytest.mark.parametrize("accept_late", [False, True], ids=["arrives", "answers late"])
+def test_a_shelf_cancelled_as_the_lift_arrives_frees_the_lift(tmp_path, accept_late):
     """The lift cannot cancel a move it has finished: a shelf that gives up then must release it,
-    or every other shelf waits out the lift's hold timeout."""
+    or every other shelf waits out the lift's hold timeout; so must one that gave up before the
+    lift had even answered its request."""
     env = graph_env()
     domain_id = int(env["ROS_DOMAIN_ID"])
     log = tmp_path / "shelf.log"
     cancelled, releases = threading.Event(), []
     with open(log, "w") as out, running(shelf_args(tmp_path), env, lifetime_s=100, stdout=out, stderr=out), \
-            lift_that_arrives_as_the_cancel_comes(domain_id, cancelled, releases), \
+            lift_that_arrives_as_the_cancel_comes(domain_id, cancelled, releases, accept_late), \
             spinning_node("cancel_test", domain_id) as node:
         client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
         assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
