@@ -7,6 +7,7 @@ offer the same operations; `make_backend(kind, **params)` picks one from a node 
 """
 import dataclasses
 import importlib
+import logging
 import queue
 import threading
 import time
@@ -14,6 +15,8 @@ import time
 from dispense_common import errors, protocol
 from dispense_common.errors import DeviceError, FirmwareError
 from dispense_common.serial_link import Job, SerialLink
+
+log = logging.getLogger(__name__)
 
 # How often a waiting long command looks at its cancel flag and deadline.
 POLL_S = 0.05
@@ -273,7 +276,10 @@ class SimBackend(Backend):
             for job in self._jobs.values():
                 job.events.put(event)
             for callback in self._subscribers:
-                callback(event)
+                try:
+                    callback(event)
+                except Exception:  # as the serial link does: the controller's clock must go on
+                    log.exception("%s: telemetry subscriber failed", self.label)
 
     def _tick_loop(self) -> None:
         start, ticks = time.monotonic(), 0

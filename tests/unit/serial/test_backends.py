@@ -109,6 +109,23 @@ def test_sim_backend_with_rate_ticks_continuously():
         backend.close()
 
 
+def test_a_failing_subscriber_does_not_stop_the_controllers_clock():
+    backend = SimBackend(FakeFirmware(seed=3), rate=20.0)
+    backend.open()
+    try:
+        def broken(event):
+            raise RuntimeError("a node's telemetry handler failed")
+        backend.subscribe(broken)
+        backend.run("FILL", grams=0.5, dose="d1", timeout_s=30.0)  # telemetry flows meanwhile
+        before = backend.sim_time
+        deadline = time.monotonic() + 10.0
+        while backend.sim_time < before + 1.0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert backend.sim_time >= before + 1.0
+    finally:
+        backend.close()
+
+
 def fills(backend, targets):
     backend.open()
     try:
