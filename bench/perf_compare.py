@@ -2,8 +2,8 @@
 
 Two granule doses (one per shelf, so both shelves and the shared lift take part) on a cell
 started with a given rate and seed; returns every dose's load-cell and true grams and the
-prescription's simulated and wall time. The same seed at two rates must give the same grams
-(docs/architecture.md: the firmware consumes its random numbers only per command).
+prescription's simulated and wall time, so that the same seed at two rates can be compared (they
+can differ by some hundredths of a gram: docs/architecture.md, Determinism).
 
     python -m bench.perf_compare --rate 1 --seed 7 --run-dir runs/x --out runs/x/small.json
 """

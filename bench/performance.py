@@ -24,7 +24,8 @@ the master and shelves also log when their callbacks run, to split the latency i
    five raw-herb packets), signed, with every node a separate process (the granule order alone
    on the powder cell if the herb order does not finish, which the output then says):
    simulated seconds over wall seconds. Then a small prescription at rate 1 and at the high
-   rate with the same seed: every dose's load-cell and true grams must be equal.
+   rate with the same seed: every dose's load-cell and true grams, compared (they can differ by
+   a few hundredths of a gram: docs/architecture.md, Determinism).
 3. Scale. Powder cells of 1, 2, 5, 10 and 20 shelves (bench.perf_cells; the shelves composed in
    one process, bench.perf_shelves) with one lift and one master, one prescription of
    SCALE_ITEMS one-dose items at a time (one bowl holds one prescription): prescriptions per
