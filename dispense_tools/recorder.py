@@ -202,6 +202,16 @@ def _arguments(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def spin_until_stopped(executor, stop: list, drain_s: float = DRAIN_S) -> None:
+    """Spin until `stop` holds something, then drain_s more: what was published just before the
+    stop (a stopping cell's last dose records) is still on its way, and belongs in the bag."""
+    while not stop:
+        executor.spin_once(timeout_sec=0.1)
+    end = time.monotonic() + drain_s
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     args = _arguments(remove_ros_args(argv)[1:])
@@ -218,13 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while not stop:
-            executor.spin_once(timeout_sec=0.1)
-        # What was published just before the stop is still on its way (a stopping cell's last
-        # dose records): take it before closing the bag.
-        end = time.monotonic() + DRAIN_S
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        spin_until_stopped(executor, stop)
     finally:
         executor.shutdown()
         node.destroy_node()
