@@ -1,6 +1,7 @@
 """Device nodes that stop serving answer every goal first: the lift's queued bowl requests when
 it is deactivated (they were left running, blind to the stop, and one then held the lift for
-good), and a goal that arrives while a node is stopping. One lift node and a client node in this
+good), and a goal that arrives while a node is stopping; a node shut down from active serves no
+more. One lift node and a client node in this
 process, on a simulated controller in process, on a domain of their own."""
 import threading
 import time
@@ -76,3 +77,9 @@ def test_a_goal_that_comes_while_the_node_stops_is_refused(graph):
     lift, action = graph
     lift.serving = False  # as from the first moment of stop_goals
     assert not send(action, 1, "d1").accepted
+
+
+def test_a_shutdown_from_active_takes_the_action_server_down(graph):
+    lift, action = graph
+    assert lift.trigger_shutdown() == TransitionCallbackReturn.SUCCESS
+    assert wait_until(lambda: not action.server_is_ready(), 10.0), "a finalized lift still serves bowls"
