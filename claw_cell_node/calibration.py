@@ -16,11 +16,10 @@ change as it empties.
 Every model: `fit(samples)`, `width_for(grams, features) -> mm`, `update(sample)`, `r2`,
 `to_dict()` / `model_from_dict(d)` for the formulary database. Pure numpy.
 """
+import math
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Callable
-
-import math
 
 import numpy as np
 

@@ -18,6 +18,7 @@ from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, DriverClawCell, Locate
 from claw_cell_node.retrieval import OURS, PAPER, HerbResult, fill_packet
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
+from dispense_common.journal import is_dose_id
 
 # The action's result codes beyond the controller's (dispense_msgs/action/FillPacketWithHerb).
 DEVICE_FAULT, INVALID_GOAL, VISION_FAILED, OUTCOME_UNKNOWN = 50, 53, 54, 55
@@ -91,7 +92,7 @@ class PacketFiller:
         try:
             # A threshold as large as the target would pass an empty packet as within it.
             if req.method not in calibration.METHODS or req.drawer not in self.slots \
-                    or not 0 < req.threshold_g < req.target_g or not req.dose_id.strip() or "\n" in req.dose_id:
+                    or not 0 < req.threshold_g < req.target_g or not is_dose_id(req.dose_id):
                 raise DeviceError(INVALID_GOAL, f"goal {req.dose_id!r} for {req.drawer!r} (method {req.method!r}, "
                                                 f"{req.target_g} g within {req.threshold_g} g) is not one "
                                                 "this cell can serve")

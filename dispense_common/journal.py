@@ -11,6 +11,11 @@ import os
 import pathlib
 
 
+def is_dose_id(text: str) -> bool:
+    """A dose id as the journal and the dose records keep it: one line, not blank."""
+    return bool(text.strip()) and "\n" not in text
+
+
 class DoseJournal:
     def __init__(self, path: str | os.PathLike):
         self.path = pathlib.Path(path)
@@ -31,7 +36,7 @@ class DoseJournal:
         """Note that dose_id is about to move the mechanism; on disk when this returns."""
         if dose_id in self._started:
             return
-        if "\n" in dose_id or not dose_id:
+        if not is_dose_id(dose_id):
             raise ValueError(f"a dose id is one non-empty line, not {dose_id!r}")
         self._file.write(dose_id + "\n")
         self._file.flush()

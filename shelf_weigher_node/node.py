@@ -159,14 +159,14 @@ class ShelfWeigherNode(DeviceNode):
         handle = sent.result()
         if handle.accepted:
             handle.cancel_goal_async()
-            self._release.call_async(ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id,
-                                                         medicine="", grams=0.0))
+            self._release.call_async(self._release_request(dose_id, "", 0.0))
+
+    def _release_request(self, dose_id: str, medicine: str, grams: float) -> ReleaseBowl.Request:
+        return ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id, medicine=medicine, grams=grams)
 
     def _release_bowl(self, dose_id: str, medicine: str, grams: float) -> None:
-        request = ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id, medicine=medicine,
-                                      grams=grams)
         if self._release.wait_for_service(timeout_sec=10.0):
-            _wait(self._release.call_async(request), 30.0, None)
+            _wait(self._release.call_async(self._release_request(dose_id, medicine, grams)), 30.0, None)
         else:
             self.get_logger().error("lift release service not available; the lift will time out")
 

@@ -21,6 +21,7 @@ from typing import Callable
 
 from dispense_common import errors
 from dispense_common.errors import DeviceError
+from dispense_common.journal import is_dose_id
 from shelf_weigher_node.discharge import CoarseFine, ConstantSpeed, InflightLearner
 
 # Mirrors dispense_msgs/action/DispenseFromGallipot.action.
@@ -178,7 +179,7 @@ class _Steps:
 
     def validate(self) -> None:
         r = self.req
-        if not r.dose_id.strip() or "\n" in r.dose_id:  # the journal and the records key on it
+        if not is_dose_id(r.dose_id):
             raise SequenceError(INVALID_GOAL, f"dose id {r.dose_id!r} is not one non-empty line")
         if not 1 <= r.slot <= self.seq.slots:
             raise SequenceError(INVALID_GOAL, f"slot {r.slot} is not on shelf {self.seq.shelf} "
