@@ -3,29 +3,18 @@ operator has cleared the jam and activated it again: its status says so, and the
 keeps a device whose status is FAULT out of service, gives it work again. One lift node in this
 process, on a simulated controller in process, on a domain of its own."""
 import pytest
-import rclpy
 from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.parameter import Parameter
 
 from dispense_msgs.msg import DeviceStatus
-from lift_node.node import LiftNode
-from tests.ros_graph import fresh_domain_id
+from tests.graph.faults.sim_lift import sim_lift
 
 pytestmark = pytest.mark.timeout(60)
 
 
 @pytest.fixture
 def lift():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    node = LiftNode(context=context, parameter_overrides=[
-        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
-        Parameter("sim_device", value="lift"), Parameter("autostart", value=False)])
-    try:
+    with sim_lift() as (node, _):
         yield node
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def test_a_device_whose_activation_failed_is_ready_once_activated_again(lift):

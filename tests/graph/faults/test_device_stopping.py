@@ -1,23 +1,21 @@
 """Device nodes that stop serving answer every goal first: the lift's queued bowl requests when
 it is deactivated (they were left running, blind to the stop, and one then held the lift for
 good), and a goal that arrives while a node is stopping; a node shut down from active serves no
-more. One lift node and a client node in this
-process, on a simulated controller in process, on a domain of their own."""
+more. One lift node and a client node in this process, on a simulated controller in process,
+on a domain of their own."""
 import threading
 import time
 
 import pytest
-import rclpy
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from dispense_msgs.action import BringBowlToShelf
-from lift_node.node import LiftNode
-from tests.ros_graph import fresh_domain_id, wait_until
+from tests.graph.faults.sim_lift import sim_lift
+from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(90)
 Result = BringBowlToShelf.Result
@@ -25,29 +23,23 @@ Result = BringBowlToShelf.Result
 
 @pytest.fixture
 def graph():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    lift = LiftNode(context=context, namespace="/lift", parameter_overrides=[
-        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
-        Parameter("sim_device", value="lift"), Parameter("autostart", value=False)])
-    client = Node("stopping_test", context=context)
-    executor = MultiThreadedExecutor(num_threads=8, context=context)
-    executor.add_node(lift)
-    executor.add_node(client)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    try:
-        assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
-        action = ActionClient(client, BringBowlToShelf, "/lift/bring_bowl_to_shelf")
-        assert action.wait_for_server(timeout_sec=20.0)
-        yield lift, action
-    finally:
-        executor.shutdown()
-        lift.destroy_node()
-        client.destroy_node()
-        rclpy.shutdown(context=context)
-        spinner.join(timeout=5)
+    with sim_lift() as (lift, context):
+        client = Node("stopping_test", context=context)
+        executor = MultiThreadedExecutor(num_threads=8, context=context)
+        executor.add_node(lift)
+        executor.add_node(client)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        try:
+            assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            action = ActionClient(client, BringBowlToShelf, "/lift/bring_bowl_to_shelf")
+            assert action.wait_for_server(timeout_sec=20.0)
+            yield lift, action
+        finally:
+            executor.shutdown()
+            client.destroy_node()
+            spinner.join(timeout=5)
 
 
 def send(action, shelf, dose_id):

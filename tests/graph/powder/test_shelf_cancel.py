@@ -27,6 +27,19 @@ def shelf_args(tmp):
                       "-p", f"state_dir:={tmp / 'state'}")
 
 
+def dose_waiting_for_the_lift(client, dose_id: str, log):
+    """Send a 1 g dose of shelf 1's first gallipot; return its goal handle once the shelf says
+    it waits for the lift."""
+    waiting = threading.Event()
+    goal = Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], medicine="Chinese Angelica",
+                medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
+    sent = client.send_goal_async(goal, feedback_callback=lambda msg: waiting.set()
+                                  if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT else None)
+    assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
+    assert waiting.wait(60.0), log.read_text()[-2000:]
+    return sent.result()
+
+
 def test_a_cancel_while_waiting_for_the_lift_ends_the_dose_at_once(tmp_path):
     env = graph_env()
     log = tmp_path / "shelf.log"
@@ -34,18 +47,7 @@ def test_a_cancel_while_waiting_for_the_lift_ends_the_dose_at_once(tmp_path):
             spinning_node("cancel_test", int(env["ROS_DOMAIN_ID"])) as node:
         client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
         assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
-        waiting = threading.Event()
-
-        def on_feedback(msg):
-            if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT:
-                waiting.set()
-
-        goal = Goal(dose_id="RX-CANCEL/0/0/0", prescription_id="RX-CANCEL", medicine="Chinese Angelica",
-                    medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
-        sent = client.send_goal_async(goal, feedback_callback=on_feedback)
-        assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
-        handle = sent.result()
-        assert waiting.wait(60.0), log.read_text()[-2000:]
+        handle = dose_waiting_for_the_lift(client, "RX-CANCEL/0/0/0", log)
 
         cancelled_at = time.monotonic()
         handle.cancel_goal_async()
@@ -76,14 +78,7 @@ def test_deactivating_the_shelf_mid_dose_answers_the_goal_first(tmp_path):
         change = node.create_client(ChangeState, "/shelf_1/shelf_weigher/change_state")
         assert client.wait_for_server(timeout_sec=30.0) and change.wait_for_service(timeout_sec=30.0), \
             log.read_text()[-2000:]
-        waiting = threading.Event()
-        goal = Goal(dose_id="RX-OFF/0/0/0", prescription_id="RX-OFF", medicine="Chinese Angelica",
-                    medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
-        sent = client.send_goal_async(goal, feedback_callback=lambda msg: waiting.set()
-                                      if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT else None)
-        assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
-        result = sent.result().get_result_async()
-        assert waiting.wait(60.0), log.read_text()[-2000:]
+        result = dose_waiting_for_the_lift(client, "RX-OFF/0/0/0", log).get_result_async()
 
         transition = change.call_async(ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
         assert wait_until(result.done, 30.0), "the goal was dropped unanswered: " + log.read_text()[-2000:]
@@ -163,18 +158,12 @@ def test_a_shelf_cancelled_as_the_lift_arrives_frees_the_lift(tmp_path, accept_l
             spinning_node("cancel_test", domain_id) as node:
         client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
         assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
-        waiting = threading.Event()
-        goal = Goal(dose_id="RX-RACE/0/0/0", prescription_id="RX-RACE", medicine="Chinese Angelica",
-                    medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
-        sent = client.send_goal_async(goal, feedback_callback=lambda msg: waiting.set()
-                                      if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT else None)
-        assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
-        assert waiting.wait(60.0), log.read_text()[-2000:]
+        handle = dose_waiting_for_the_lift(client, "RX-RACE/0/0/0", log)
         time.sleep(0.5)  # the bowl request is with the lift
-        result = sent.result().get_result_async()
-        sent.result().cancel_goal_async()
+        result = handle.get_result_async()
+        handle.cancel_goal_async()
         cancelled.set()
         assert wait_until(result.done, 30.0), log.read_text()[-2000:]
         assert result.result().result.error_code == Result.CANCELLED, result.result().result.error_msg
         assert wait_until(lambda: releases, 15.0), "the shelf left the lift held: " + log.read_text()[-2000:]
-        assert releases[0].shelf == 1 and releases[0].grams == 0.0 and releases[0].dose_id == goal.dose_id
+        assert releases[0].shelf == 1 and releases[0].grams == 0.0 and releases[0].dose_id == "RX-RACE/0/0/0"
