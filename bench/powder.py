@@ -37,6 +37,22 @@ stop while the coarse stream is still landing, when the reading plus what the pi
 let through reaches the target (so that a 50 Hz fine stream need not overshoot there): 0.429 g/s
 at max 0.22 g on the reference powder, and at 25 Hz granule's max rose to 0.29 g with 1.3
 top-ups a dose, since the coarse powder the pipe keeps after such a stop comes out with the top-up.
+
+Also tried and not kept: a controller with no fine feed. It counts the steps it has made and
+predicts what is in flight from a per-dose fit of the landed grams against the steps of one lead
+earlier. The fit uses the bed's slow-down curve, learned per powder, and the lead, read off the
+bend after each cut. It cuts at the target less a learned spread of that prediction. It then
+creeps at 12.5 Hz so the pipe keeps sliding and the cut stream lands in full, and makes up any
+shortfall above 0.07 g with a 400 Hz burst of counted steps. It is faster, but its tail is worse
+than shipped:
+- Reference, seeds 11, 0, 1, 2: 0.444 g/s, mean 0.044 g, max 0.127 g, 3 of 72 doses over 0.10 g.
+- Granule, same seeds: 0.979 g/s, mean 0.044 g, max 0.105 g.
+- Reference, seeds 0-6 and 11, with the lead from the whole landing curve: 0.465 g/s, mean 0.032 g,
+  max 0.133 g, 2 of 144 over. The shipped controller on those 144 doses: 0.382 g/s, mean 0.020 g,
+  max 0.193 g, 1 over.
+Two things put doses over. A burst's 0.1-0.2 g is fed blind: its stream lands a lead later, but a
+wall layer that breaks during it lands at once. And the prediction at the cut scatters 0.06-0.08 g
+once learned, where the sim's own in-flight mass scatters about 0.04 g from dose to dose.
 """
 import argparse
 import math
