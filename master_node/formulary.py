@@ -23,6 +23,7 @@ from dispense_common.ledger import open_database, transaction
 DATA_DIR = pathlib.Path(__file__).resolve().parent / "data"
 HERB_QUEUE = "claw_cell"  # the herb cell's claw, as its namespace and the master's queue name
 
+LOT_SEPARATOR = ", "  # between the lots a container may hold (Formulary.refill)
 FORMS = ("granules", "raw_herbs")
 # Pharmacopoeia toxicity grades, mildest first.
 TOXICITY = ("none", "有小毒", "有毒", "有大毒")
@@ -272,7 +273,9 @@ class Formulary:
 
     def refill(self, container_id: str, grams: float, lot: str, operator: str,
                medicine_code: str | None = None) -> Container:
-        """Add stock from a new lot; records lot, grams, operator and time."""
+        """Add stock from a lot; records lot, grams, operator and time. Powder poured on top of
+        what is left mixes with it, so until the container has been emptied its lot names every
+        lot it may hold ("LOT-1, LOT-2"), and so do the records of the doses taken from it."""
         with transaction(self._db):
             box = self.container(container_id)
             if medicine_code is not None and medicine_code != box.medicine_code:
@@ -281,12 +284,17 @@ class Formulary:
                 raise FormularyError(f"{container_id}: refill of {grams!r} g; it must be positive")
             if not lot.strip() or not operator.strip():
                 raise FormularyError(f"{container_id}: a refill needs a lot and an operator")
+            if LOT_SEPARATOR in lot:
+                raise FormularyError(f"{container_id}: lot {lot!r} contains {LOT_SEPARATOR!r}, which "
+                                     "separates the lots a container holds")
             after = box.stock_g + grams
             if after > box.capacity_g + 1e-9:
                 raise FormularyError(
                     f"{container_id}: {grams:g} g on top of {box.stock_g:g} g exceeds its "
                     f"{box.capacity_g:g} g capacity")
-            self._db.execute("UPDATE containers SET lot = ? WHERE id = ?", (lot, container_id))
+            held = [] if box.stock_g <= 0.0 else box.lot.split(LOT_SEPARATOR)
+            lots = LOT_SEPARATOR.join(held + [lot] if lot not in held else held)
+            self._db.execute("UPDATE containers SET lot = ? WHERE id = ?", (lots, container_id))
             self._move(container_id, "refill", grams, after, lot, operator, None)
         return self.container(container_id)
 

@@ -102,10 +102,22 @@ def test_stock_never_goes_negative(formulary):
 def test_refill_records_lot_grams_operator_and_time():
     f = Formulary(":memory:", clock=lambda: 1234.5)
     f.decrement("drawer_2", 300.0, "RX-1/1/0/0")
+    old_lot = f.container("drawer_2").lot
     box = f.refill("drawer_2", 250.0, lot="LOT-42", operator="pharm-wu", medicine_code="BEISHASHEN")
-    assert box.stock_g == pytest.approx(450.0) and box.lot == "LOT-42"
+    assert box.stock_g == pytest.approx(450.0) and box.lot == f"{old_lot}, LOT-42"
     assert f.refills("drawer_2") == [{"container": "drawer_2", "grams": 250.0, "stock_after": 450.0,
                                       "lot": "LOT-42", "operator": "pharm-wu", "time": 1234.5}]
+
+
+def test_a_refill_on_top_of_stock_names_every_lot_until_the_container_is_emptied():
+    f = Formulary(":memory:")
+    first = f.container("drawer_2").lot
+    f.decrement("drawer_2", 300.0, "RX-1/1/0/0")
+    assert f.refill("drawer_2", 100.0, lot="LOT-2", operator="op").lot == f"{first}, LOT-2"
+    assert f.refill("drawer_2", 50.0, lot="LOT-2", operator="op").lot == f"{first}, LOT-2"
+    f.decrement("drawer_2", 1000.0, "RX-2/1/0/0")  # emptied: what it held is gone
+    assert f.refill("drawer_2", 100.0, lot="LOT-3", operator="op").lot == "LOT-3"
+    assert [r["lot"] for r in f.refills("drawer_2")] == ["LOT-2", "LOT-2", "LOT-3"]
 
 
 @pytest.mark.parametrize("grams,lot,operator,code,message", [
@@ -116,6 +128,7 @@ def test_refill_records_lot_grams_operator_and_time():
     (0.0, "L1", "op", None, "positive"),
     (10.0, " ", "op", None, "lot"),
     (10.0, "L1", "", None, "operator"),
+    (10.0, "L1, L2", "op", None, "separates the lots"),
 ])
 def test_refill_refusals(formulary, grams, lot, operator, code, message):
     with pytest.raises(FormularyError, match=message):

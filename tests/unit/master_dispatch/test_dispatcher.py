@@ -209,11 +209,11 @@ def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its
     idle = next(c.id for c in formulary.containers() if c.shelf is not None
                 and c.id not in {g.container for g in cell.sent})
     formulary.decrement(idle, 1.0, "make room too")
-    assert d.refill(idle, 0.5, "LOT-B", "op_wu").lot == "LOT-B"
+    assert d.refill(idle, 0.5, "LOT-B", "op_wu").lot.endswith(", LOT-B")
     cell.sent.remove(in_flight)
     d.on_result(in_flight, DeviceResult(errors.OK, measured_g=in_flight.target_g, device="/shelf_1"))
     assert ledger.records("RX-G1")[0].lot == box.lot
-    assert d.refill(box.id, 50.0, "LOT-NEW", "op_wu").lot == "LOT-NEW"
+    assert d.refill(box.id, 50.0, "LOT-NEW", "op_wu").lot == f"{box.lot}, LOT-NEW"
 
 
 def test_a_weight_the_device_could_not_give_fails_the_dose_on_record(stores):
