@@ -28,6 +28,7 @@ from dispense_msgs.srv import GetClawCalibration, GetInventory, Refill, SetClawC
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin
+from master_node import sendings
 from master_node.dispatcher import Backlog, DeviceResult, Dispatcher, StatusUpdate
 from master_node.formulary import DATA_DIR, HERB_QUEUE, Formulary, FormularyError
 from master_node.planning import PlanConfig
@@ -116,7 +117,7 @@ class MasterNode(Node):
         # A goal goes straight to a ready server; otherwise it waits here and a timer sends it
         # when the server appears, so no callback ever waits for discovery.
         self._outbox: list = []
-        self._awaiting: dict = {}  # dose_id -> (goal, when sent), until the server answers
+        self._sendings = sendings.GoalSendings()
         self._started: dict[str, float] = {}
         self.create_timer(OUTBOX_PERIOD_S, self._flush_outbox)
 
@@ -247,11 +248,9 @@ class MasterNode(Node):
 
     def _flush_outbox(self):
         now = time.monotonic()
-        for dose_id, (goal, sent) in list(self._awaiting.items()):
-            if now - sent > GOAL_RESPONSE_TIMEOUT_S:  # lost on its way to a server that went away
-                del self._awaiting[dose_id]
-                self.get_logger().warning(f"{dose_id}: no answer from {goal.queue}; sending it again")
-                self._outbox.append(goal)
+        for goal in self._sendings.overdue(now, GOAL_RESPONSE_TIMEOUT_S):  # lost with a server gone away?
+            self.get_logger().warning(f"{goal.dose_id}: no answer from {goal.queue}; sending it again")
+            self._outbox.append(goal)
         for goal in list(self._outbox):
             client = self._device_clients.get(goal.queue)
             if client is None:
@@ -263,7 +262,7 @@ class MasterNode(Node):
 
     def _transmit(self, goal, client):
         self._started[goal.dose_id] = self.get_clock().now().nanoseconds / 1e9
-        self._awaiting[goal.dose_id] = (goal, time.monotonic())
+        self._sendings.sent(goal, time.monotonic())
         client.send_goal_async(self._goal_msg(goal)).add_done_callback(
             lambda f: self._on_goal_response(goal, f))
 
@@ -283,13 +282,13 @@ class MasterNode(Node):
             controller=self._param("controller"), profile=self._param("profile"))
 
     def _on_goal_response(self, goal, future):
-        if self._awaiting.pop(goal.dose_id, None) is None:
-            return  # answered after it was sent again: the second sending's answer counts
         handle = future.result()
-        if not handle.accepted:
+        action = self._sendings.answered(goal.dose_id, handle.accepted)
+        if action == sendings.FOLLOW:
+            self._outbox = [g for g in self._outbox if g.dose_id != goal.dose_id]  # no second sending
+            handle.get_result_async().add_done_callback(lambda f: self._on_result(goal, f))
+        elif action == sendings.REFUSED:
             self._finish(goal, DeviceResult(errors.BUSY, f"{goal.queue} refused the goal"))
-            return
-        handle.get_result_async().add_done_callback(lambda f: self._on_result(goal, f))
 
     def _on_result(self, goal, future):
         wrapped = future.result()
@@ -298,6 +297,7 @@ class MasterNode(Node):
                                          self.get_clock().now().nanoseconds / 1e9))
 
     def _finish(self, goal, result: DeviceResult):
+        self._sendings.finished(goal.dose_id)
         if result.error_code:
             self.get_logger().error(f"{goal.dose_id} ({goal.medicine}) failed: {result.error_msg}")
         self.dispatcher.on_result(goal, result)
