@@ -4,7 +4,7 @@ ROS 2 launch is the usual tool for this; this launcher needs nothing but Python 
 runs where launch is not installed. It reads a cell file (config/example_cell.yaml), starts the
 simulated hardware first when the cell is simulated (its firmware models on pseudo-terminals),
 then one process per device node, the master and the recorder, and stops them all in reverse
-order on Ctrl-C or SIGTERM, the recorder last.
+order on Ctrl-C, SIGTERM or SIGHUP, the recorder last.
 
     python -m dispense_tools.launcher --config config/example_cell.yaml [--rate 30] [--bag runs/x]
 
@@ -249,7 +249,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     stopping = []
-    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    # SIGHUP too: closing the terminal of `make sim` must not leave the nodes (own sessions)
+    # running with their serial ports open.
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stopping.append(True))
     try:
         launcher.start()
         print(f"launcher: cell '{cell.get('name', '?')}' up on ROS_DOMAIN_ID="
