@@ -60,26 +60,37 @@ def running(args: list[str], env: dict, lifetime_s: float = 120.0, **popen):
 
 
 @contextlib.contextmanager
-def spinning_node(name: str, domain_id: int):
-    """An rclpy node of this test process on its own context and domain, spun in a thread."""
+def spinning(domain_id: int, *factories):
+    """Nodes of this test process, each made by factory(context), on one context and domain of
+    their own, spun in a thread by one single-threaded executor; yields them in order."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
-    node = Node(name, context=context)
+    nodes = [factory(context) for factory in factories]
     executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
-        yield node
+        yield nodes
     finally:
         executor.shutdown()
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.shutdown(context=context)
         spinner.join(timeout=5)
+
+
+@contextlib.contextmanager
+def spinning_node(name: str, domain_id: int):
+    """An rclpy node of this test process on its own context and domain, spun in a thread."""
+    from rclpy.node import Node
+
+    with spinning(domain_id, lambda context: Node(name, context=context)) as (node,):
+        yield node
 
 
 def python_cmd(*args: str) -> list[str]:
