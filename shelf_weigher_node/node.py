@@ -164,11 +164,13 @@ class ShelfWeigherNode(DeviceNode):
     def _release_request(self, dose_id: str, medicine: str, grams: float) -> ReleaseBowl.Request:
         return ReleaseBowl.Request(shelf=self.param("shelf"), dose_id=dose_id, medicine=medicine, grams=grams)
 
-    def _release_bowl(self, dose_id: str, medicine: str, grams: float) -> None:
+    def _release_bowl(self, dose_id: str, medicine: str, grams: float) -> bool | None:
+        """Whether the lift took the release (None: it did not answer)."""
         if self._release.wait_for_service(timeout_sec=10.0):
-            _wait(self._release.call_async(self._release_request(dose_id, medicine, grams)), 30.0, None)
-        else:
-            self.get_logger().error("lift release service not available; the lift will time out")
+            response = _wait(self._release.call_async(self._release_request(dose_id, medicine, grams)), 30.0, None)
+            return None if response is None else response.success
+        self.get_logger().error("lift release service not available; the lift will time out")
+        return None
 
     # -- action -------------------------------------------------------------------------
     def _on_goal(self, goal: Goal):

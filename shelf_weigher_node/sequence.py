@@ -150,6 +150,8 @@ class DispenseSequence:
                 self.log.error(out.error_msg)
         if out.error_code:
             step.make_safe()
+            if step.give_back_bowl() is False and out.poured:
+                out.error_code, out.error_msg = OUTCOME_UNKNOWN, out.error_msg + "; " + step.lapsed()
         self.finished[req.dose_id] = out
         self.last_summary = (f"{req.dose_id}: {out.measured_g:.2f} g of {req.target_g:.2f} g"
                              + (f", error {out.error_code} {out.error_msg}" if out.error_code else ""))
@@ -167,6 +169,7 @@ class _Steps:
         self.phase = PHASE_MOVING
         self.extended = False
         self.grams = 0.0
+        self.holding_bowl = False
 
     def enter(self, phase: int) -> None:
         self.phase = phase
@@ -299,19 +302,32 @@ class _Steps:
     def pour(self) -> None:
         self.enter(PHASE_WAITING_FOR_LIFT)
         self.seq.bring_bowl(self.req.dose_id, self.req.prescription_id, self.cancel)
-        try:
-            # Powder paper §3: with the bowl in place, the platform extends over it and the
-            # spoon flips.
-            self.enter(PHASE_POURING)
-            self.extended = True
-            self.took(self.driver.extend(cancel=self.cancel).t)
-            self.took(self.driver.pour(self.req.dose_id).t)
-            self.out.poured = True
-            self.grams = 0.0
-            self.took(self.driver.retract().t)
-            self.extended = False
-        finally:
-            self.seq.release_bowl(self.req.dose_id, self.req.medicine, self.out.measured_g if self.out.poured else 0.0)
+        self.holding_bowl = True
+        # Powder paper §3: with the bowl in place, the platform extends over it and the spoon flips.
+        self.enter(PHASE_POURING)
+        self.extended = True
+        self.took(self.driver.extend(cancel=self.cancel).t)
+        self.took(self.driver.pour(self.req.dose_id).t)
+        self.out.poured = True
+        self.grams = 0.0
+        self.took(self.driver.retract().t)
+        self.extended = False
+        if self.give_back_bowl() is False:
+            raise SequenceError(OUTCOME_UNKNOWN, self.lapsed())
+
+    def give_back_bowl(self) -> bool | None:
+        """Release the lift, once the platform is in (after make_safe, on a failure): released
+        before, the lift would drive to the next shelf past a platform still out over it.
+        False when the lift refused the release, no longer counting this shelf as its holder."""
+        if not self.holding_bowl:
+            return None
+        self.holding_bowl = False
+        return self.seq.release_bowl(self.req.dose_id, self.req.medicine,
+                                     self.out.measured_g if self.out.poured else 0.0)
+
+    def lapsed(self) -> str:
+        return (f"shelf {self.seq.shelf}: the lift no longer counted this shelf as holding it (its hold "
+                "lapsed), so the bowl may have left before the spoon flipped: check the bowl")
 
     def make_safe(self) -> None:
         """After a failure or cancel: platform in, guide back in front of the lift."""

@@ -2,14 +2,16 @@
 cancelled while an axis command runs (the cancel stops the axis by ESTOP, which loses its
 position, and the sequence must still leave the platform in and the guide in front of the lift,
 homing first, not merely log that it could not), and a goal without a usable dose id (refused
-before anything moves)."""
+before anything moves). And the lift: given back only once the platform is in, and a release
+the lift refused (its hold lapsed mid-pour) makes the dose's outcome unknown, not a success."""
 import threading
 
 import pytest
 
 from dispense_common import errors
 from shelf_weigher_node.driver import ShelfWeigherDriver
-from shelf_weigher_node.sequence import INVALID_GOAL, LIFT_SLOT, DispenseRequest, DispenseSequence
+from shelf_weigher_node.sequence import (INVALID_GOAL, LIFT_SLOT, OUTCOME_UNKNOWN, PHASE_POURING, DispenseRequest,
+                                         DispenseSequence)
 
 from .conftest import make_shelf
 
@@ -56,3 +58,44 @@ def test_a_goal_without_a_usable_dose_id_is_refused_before_anything_moves(dose_i
     out = seq.run(DispenseRequest(dose_id, "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
     assert out.error_code == INVALID_GOAL and "dose id" in out.error_msg, out.error_msg
     assert fw.guide.x == at
+
+
+def test_a_failure_while_pouring_gives_the_lift_back_only_with_the_platform_in():
+    fw, backend = make_shelf()
+    driver = ShelfWeigherDriver(backend)
+    cancel = threading.Event()
+    phase = []
+    tick = backend._tick
+
+    def tick_and_cancel_while_extending_over_the_bowl():
+        tick()
+        job = fw._job
+        if phase and phase[-1] == PHASE_POURING and job is not None and job.name == "EXTEND" \
+                and fw.sim_time - job.t_start > 5.0:
+            cancel.set()
+    backend._tick = tick_and_cancel_while_extending_over_the_bowl
+    released = []
+
+    def release_bowl(dose_id, medicine, grams):
+        released.append((fw.platform.x, grams))  # where the platform is as the lift may leave
+        return True
+
+    seq = DispenseSequence(driver, shelf=1, slots=5, bring_bowl=lambda *a: None, release_bowl=release_bowl)
+    seq.home()
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2),
+                  lambda p, name, g: phase.append(p), cancel)
+    assert cancel.is_set() and out.error_code == errors.CANCELLED, out.error_msg
+    assert len(released) == 1 and released[0][1] == 0.0, released
+    assert released[0][0] == pytest.approx(0.0, abs=0.5), f"lift given back with the platform {released[0][0]:.1f} mm out"
+
+
+def test_a_release_the_lift_refused_makes_the_dose_outcome_unknown():
+    fw, backend = make_shelf()
+    driver = ShelfWeigherDriver(backend)
+    seq = DispenseSequence(driver, shelf=1, slots=5, bring_bowl=lambda *a: None, release_bowl=lambda *a: False)
+    seq.home()
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
+    assert out.poured and out.error_code == OUTCOME_UNKNOWN, (out.error_code, out.error_msg)
+    assert "hold lapsed" in out.error_msg and "check the bowl" in out.error_msg
+    status = driver.status()
+    assert status.homed and status.slot == LIFT_SLOT and fw.platform.x == pytest.approx(0.0, abs=0.5)
