@@ -23,7 +23,8 @@ import time
 import uuid
 from pathlib import Path
 
-from dispense_tools.progress import TERMINAL_STATES, Board, Screen, can_redraw, state_name, table
+from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, state_name,
+                                     table)
 
 EXIT_OK = 0
 EXIT_ERROR = 1  # bad input, or the cell refused the request
@@ -143,6 +144,7 @@ class Watcher:
         self.session = session
         self.board = board
         self.statuses_seen: dict[str, int] = {}  # prescription id -> statuses received
+        self.last_status: dict[str, object] = {}  # prescription id -> the latest of them
         node = session.node
         # Depths as the master's publishers (dispense_msgs / master_node QoS), so the whole
         # latched history arrives.
@@ -154,6 +156,9 @@ class Watcher:
 
     def _on_status(self, msg) -> None:
         self.statuses_seen[msg.prescription_id] = self.statuses_seen.get(msg.prescription_id, 0) + 1
+        self.last_status[msg.prescription_id] = msg
+        if about_a_copy(msg):  # the order itself goes on: the board keeps its state
+            return
         self.board.prescription(msg.prescription_id, state_name(msg.state), msg.done, msg.total,
                                 msg.code, msg.reason, msg.item)
 
@@ -301,6 +306,9 @@ def cmd_submit(args) -> int:
         if not session.spin_until(lambda: watcher.statuses_seen.get(msg.id, 0) > before, args.timeout):
             raise CliError(f"the master sent no status for {msg.id} within {args.timeout:g} s",
                            EXIT_NO_CELL)
+        answer = watcher.last_status[msg.id]
+        if about_a_copy(answer):  # this submission was refused; the order under its id is another's
+            raise CliError(f"{msg.id} REJECTED: {answer.code}: {answer.reason}", EXIT_REJECTED)
         if args.watch:
             return watcher.run(msg.id, f"dispense: {msg.id}")
         state, reason = board.state_of(msg.id), board.reason_of(msg.id)

@@ -22,6 +22,7 @@ from dispense_common.signing import ensure_dev_keys, load_private_key, signed
 from dispense_msgs.msg import DoseRecord, Prescription, PrescriptionItem, PrescriptionStatus, SimTruth
 from dispense_tools.bag import BagReader
 from dispense_tools.launcher import ROOT, Launcher, LaunchError, cell_with_client, load_cell
+from dispense_tools.progress import about_a_copy
 
 LATCHED = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -70,7 +71,7 @@ class DemoClient(Node):
                                          QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
 
     def _on_status(self, msg):
-        if msg.code == "DUPLICATE_PRESCRIPTION":  # about a copy, not the order being dispensed
+        if about_a_copy(msg):
             return
         with self.lock:
             previous = self.status.get(msg.prescription_id)

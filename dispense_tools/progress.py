@@ -26,6 +26,17 @@ BAR_WIDTH = 24
 CLEAR = "\x1b[H\x1b[2J"
 
 
+# The master answers a copy of a prescription it already has (a resend, a second submit) with
+# REJECTED and this code (master_node.safety) under the same id: the answer is about the copy,
+# not about the order being dispensed, whose state it must not replace.
+DUPLICATE_PRESCRIPTION = "DUPLICATE_PRESCRIPTION"
+
+
+def about_a_copy(status) -> bool:
+    """Whether a PrescriptionStatus answers a copy of a prescription, not the prescription."""
+    return status.code == DUPLICATE_PRESCRIPTION
+
+
 def state_name(state: int) -> str:
     return STATE_NAMES[state] if 0 <= state < len(STATE_NAMES) else f"STATE_{state}"
 

@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from dispense_tools.bag import BagReader  # noqa: E402
-from dispense_tools.progress import state_name  # noqa: E402
+from dispense_tools.progress import about_a_copy, state_name  # noqa: E402
 
 # The switch is where the reading's rate falls below this share of the rate before it.
 # assumption: the coarse/fine controller's fine feed is about 10x slower than its coarse feed
@@ -246,7 +246,8 @@ def load_run(bag_path) -> Run:
             weights[m.topic.rsplit("/", 1)[0].strip("/")].append((m.log_time_ns, msg.grams))
             stamp_pairs.append((m.log_time_ns, _ns(msg.header.stamp)))
         elif m.type == "dispense_msgs/msg/PrescriptionStatus":
-            statuses[msg.prescription_id] = msg
+            if not about_a_copy(msg) or msg.prescription_id not in statuses:
+                statuses[msg.prescription_id] = msg
         elif m.type == "dispense_msgs/msg/ClawCalibration":
             calibrations[(msg.herb, msg.method)] = _calibration_dict(msg)
         elif (fb := FEEDBACK_TOPIC.match(m.topic)) and m.type.endswith("_FeedbackMessage"):

@@ -10,6 +10,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from dispense_msgs.msg import BowlContents, DoseRecord, PrescriptionStatus, SimTruth
 from dispense_tools.demo import to_message
 from dispense_tools.launcher import ROOT, Launcher, cell_with_client, load_cell
+from dispense_tools.progress import about_a_copy
 from dispense_msgs.msg import Prescription
 from tests.ros_graph import fresh_domain_id
 
@@ -61,8 +62,7 @@ class CellClient(Node):
         while time.monotonic() < deadline:
             with self.lock:
                 final = next((s for s in self.statuses.get(pid, [])
-                              # A duplicate's rejection is about the copy, not the order being dispensed.
-                              if s.state in FINAL and s.code != "DUPLICATE_PRESCRIPTION"), None)
+                              if s.state in FINAL and not about_a_copy(s)), None)
             if final is not None and len(self.records_of(pid)) >= final.done:
                 return final
             time.sleep(0.05)

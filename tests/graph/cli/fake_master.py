@@ -1,8 +1,9 @@
 """A tiny stand-in for the master, for the `dispense` graph tests.
 
 Serves /master/get_inventory and /master/refill from a fixed stock; answers each prescription on
-/prescriptions: REJECTED when its id starts with "BAD", else ACCEPTED, then one dose per item (and
-dose), each with shelf_1 action feedback, a dose record and an IN_PROGRESS status, then DONE.
+/prescriptions: REJECTED when its id starts with "BAD", REJECTED as DUPLICATE_PRESCRIPTION when it
+has the id of one answered before, else ACCEPTED, then one dose per item (and dose), each with
+shelf_1 action feedback, a dose record and an IN_PROGRESS status, then DONE.
 Prints "ready" once it is up.
 
     python tests/graph/cli/fake_master.py
@@ -46,6 +47,7 @@ class FakeMaster(Node):
         self.create_service(GetInventory, "~/get_inventory", self.get_inventory)
         self.create_service(Refill, "~/refill", self.refill)
         self.steps: list = []  # what to publish next, one per timer tick
+        self.seen: set[str] = set()
         self.create_timer(STEP_S, self.step)
 
     def get_inventory(self, request, response):
@@ -69,6 +71,11 @@ class FakeMaster(Node):
         self.status.publish(msg)
 
     def on_prescription(self, rx: Prescription):
+        if rx.id in self.seen:
+            self.publish_status(rx.id, PrescriptionStatus.REJECTED, code="DUPLICATE_PRESCRIPTION",
+                                reason=f"prescription id {rx.id!r} was already received")
+            return
+        self.seen.add(rx.id)
         if rx.id.startswith("BAD"):
             self.publish_status(rx.id, PrescriptionStatus.REJECTED, code="UNKNOWN_MEDICINE",
                                 reason=f"{rx.items[0].medicine if rx.items else 'nothing'} is not in the formulary")

@@ -119,6 +119,21 @@ def test_watch_follows_a_submitted_prescription_from_its_latched_status(master, 
     assert result.stdout.splitlines()[-1] == "RX-G3: DONE, 2/2 doses"
 
 
+def test_a_copy_refused_as_a_duplicate_fails_its_submit_and_does_not_end_the_watch_of_the_order(master, tmp_path):
+    rx = rx_file(tmp_path, "RX-DUP", doses=10)
+    assert dispense(master, "submit", rx).returncode == 0
+    with running(python_cmd("-m", "dispense_tools.cli", "watch", "RX-DUP"), master, lifetime_s=90, cwd=REPO,
+                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as watch:
+        assert wait_for_line(watch.stdout, "IN_PROGRESS", 30)
+        copy = dispense(master, "submit", rx)  # while the order is being dispensed
+        assert copy.returncode == cli.EXIT_REJECTED
+        assert copy.stderr.strip() == ("dispense: RX-DUP REJECTED: DUPLICATE_PRESCRIPTION: prescription id "
+                                       "'RX-DUP' was already received")
+        out, err = watch.communicate(timeout=60)
+    assert watch.returncode == 0, err
+    assert out.splitlines()[-1] == "RX-DUP: DONE, 20/20 doses"
+
+
 def test_watch_of_everything_ends_cleanly_on_ctrl_c(master, tmp_path):
     assert dispense(master, "submit", rx_file(tmp_path, "RX-G4")).returncode == 0
     result = subprocess.run(["timeout", "--preserve-status", "-s", "INT", "8", *python_cmd("-m", "dispense_tools.cli", "watch")],

@@ -4,6 +4,8 @@ import re
 import numpy as np
 import pytest
 
+from dispense_msgs.msg import PrescriptionStatus
+from dispense_tools.bag import BagWriter
 from dispense_tools.report import CellClock, detect_switch, load_run, make_report, recorded_switch
 from tests.unit.cli.run_bag import DOSES, RATE, T0_NS, discharge_curve, write_run_bag
 
@@ -171,3 +173,18 @@ def test_switch_detection_on_the_simulated_shelf(mode):
     else:
         landed = float(done["cut_s"]) + float(done["lead_seen_s"])
         assert switch.t == pytest.approx(landed, abs=0.5)
+
+
+def test_a_copy_refused_as_a_duplicate_does_not_replace_the_state_of_the_order(tmp_path):
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_topic("/prescription_status", "dispense_msgs/msg/PrescriptionStatus")
+    for k, (pid, state, code) in enumerate([
+            ("RX-1", PrescriptionStatus.DONE, ""),
+            ("RX-1", PrescriptionStatus.REJECTED, "DUPLICATE_PRESCRIPTION"),  # a copy, sent after it was done
+            ("RX-2", PrescriptionStatus.REJECTED, "DUPLICATE_PRESCRIPTION")]):  # the order is not in this bag
+        writer.write("/prescription_status", PrescriptionStatus(prescription_id=pid, state=state, code=code),
+                     T0_NS + k * 10**9)
+    writer.close()
+    statuses = load_run(tmp_path / "bag").statuses
+    assert statuses["RX-1"].state == PrescriptionStatus.DONE
+    assert statuses["RX-2"].code == "DUPLICATE_PRESCRIPTION"
