@@ -10,6 +10,8 @@ Two ways in, both optional:
 - an HTTP endpoint on 127.0.0.1:`http_port` (0: off): POST /MedicationRequest or /Bundle with
   the resource as JSON; 202 {"prescription_id": ...} when published, 400 (not a resource of
   that type) or 422 (a resource the mapping refuses) with the OperationOutcome.
+Nothing is published while the master (`master`) does not subscribe: a file waits in the folder
+and a POST gets 503, since /prescriptions keeps nothing for a late subscriber.
 
 The mapping is master_node.fhir's. Medicines, amounts and stock are checked by the master, as
 for every prescription; a 202 means "handed to the master", whose verdict is on
@@ -20,6 +22,7 @@ the folder's permissions and the loopback-only socket are the boundary it vouche
     python -m dispense_tools.his_intake --check examples/fhir/*.json   # no ROS: show the mapping
 """
 import argparse
+import contextlib
 import http.server
 import json
 import pathlib
@@ -68,6 +71,15 @@ def accepted_outcome(rx_id: str) -> dict:
         None, severity="information")])
 
 
+def _identity(path: pathlib.Path, stat) -> tuple[str, int, int]:
+    """A file as the inbox saw it: a new file under the same name is another."""
+    return path.name, stat.st_size, stat.st_mtime_ns
+
+
+def _full_name(namespace: str, name: str) -> str:
+    return f"{namespace.rstrip('/')}/{name}"
+
+
 def _free_name(folder: pathlib.Path, name: str) -> pathlib.Path:
     """folder/name, or folder/stem-N.json when a file of that name was handled before."""
     target, n = folder / name, 0
@@ -88,6 +100,8 @@ class HisIntake(Node):
         self._declare("signing_key", "", "private key PEM to sign what is published; empty: "
                       "publish unsigned")
         self._declare("signer", "his_intake", "signer id of signing_key")
+        self._declare("master", "/master", "full name of the master node: a prescription is published "
+                      "only while it subscribes")
 
         self._key = None
         if self._param("signing_key"):
@@ -96,6 +110,8 @@ class HisIntake(Node):
         self._publisher = self.create_publisher(Prescription, "/prescriptions", INTAKE)
         self._publish_lock = threading.Lock()  # HTTP threads and the folder timer publish
 
+        # Files published but not filed (their folder could not be written): not published again.
+        self._unfiled: set[tuple[str, int, int]] = set()
         self._inbox = None
         if self._param("watch_dir"):
             self._inbox = pathlib.Path(self._param("watch_dir"))
@@ -124,8 +140,11 @@ class HisIntake(Node):
 
     def listening(self) -> bool:
         """A prescription published while no master listens would be lost (the topic keeps no
-        history for a late subscriber), so the intake holds it until one does."""
-        return self._publisher.get_subscription_count() > 0
+        history for a late subscriber), so the intake holds it until one does. The master
+        itself: the cell's bag recorder, or a `ros2 topic echo`, subscribes too."""
+        master = self._param("master")
+        return any(_full_name(info.node_namespace, info.node_name) == master
+                   for info in self.get_subscriptions_info_by_topic(self._publisher.topic_name))
 
     def publish(self, rx: dict) -> None:
         if self._key is not None:
@@ -138,7 +157,8 @@ class HisIntake(Node):
         now = time.time()
         for path in sorted(self._inbox.glob("*.json")):
             try:
-                if now - path.stat().st_mtime < self._param("settle_s"):
+                stat = path.stat()
+                if now - stat.st_mtime < self._param("settle_s") or _identity(path, stat) in self._unfiled:
                     continue
                 with path.open("rb") as f:
                     body = f.read(MAX_BODY_BYTES + 1)
@@ -170,7 +190,10 @@ class HisIntake(Node):
             target.with_name(target.stem + ".outcome.json").write_text(
                 json.dumps(outcome, ensure_ascii=False, indent=2) + "\n", encoding="utf-8")
         except OSError as e:
-            self.get_logger().error(f"{path.name}: cannot move it to {folder}/: {e.strerror}")
+            self.get_logger().error(f"{path.name}: cannot move it to {folder}/: {e.strerror}; it stays in "
+                                    "the inbox" + (", published once, not again" if folder == "processed" else ""))
+            with contextlib.suppress(OSError):
+                self._unfiled.add(_identity(path, path.stat()))
 
     def destroy_node(self):
         if self._server is not None:

@@ -24,20 +24,22 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def intake_args(inbox: pathlib.Path, port: int, *more: str) -> list[str]:
+    return python_cmd("-m", "dispense_tools.his_intake", "--ros-args", "-p", f"watch_dir:={inbox}",
+                      "-p", f"http_port:={port}", "-p", "poll_period_s:=0.2", "-p", "settle_s:=0.1", *more)
+
+
 @pytest.fixture(scope="module")
 def intake(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("his")
     signing.make_key_pair(tmp / "keys", "his_intake")
     inbox, port, log = tmp / "inbox", free_port(), tmp / "his_intake.log"
     env = graph_env()
-    args = python_cmd("-m", "dispense_tools.his_intake", "--ros-args",
-                      "-p", f"watch_dir:={inbox}", "-p", f"http_port:={port}",
-                      "-p", "poll_period_s:=0.2", "-p", "settle_s:=0.1",
-                      "-p", f"signing_key:={tmp / 'keys' / 'his_intake.pem'}",
-                      "-p", "signer:=his_intake")
+    args = intake_args(inbox, port, "-p", f"signing_key:={tmp / 'keys' / 'his_intake.pem'}",
+                       "-p", "signer:=his_intake")
     with open(log, "w") as out, running(args, env, lifetime_s=180, cwd=REPO, stdout=out,
                                         stderr=out) as proc, \
-            spinning_node("his_intake_test", int(env["ROS_DOMAIN_ID"])) as node:
+            spinning_node("master", int(env["ROS_DOMAIN_ID"])) as node:  # the intake publishes only to it
         received: list[Prescription] = []
         node.create_subscription(Prescription, "/prescriptions", received.append,
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
@@ -118,3 +120,36 @@ def test_http_refusals_carry_the_operation_outcome(intake, path, example, status
 
 def test_intake_is_still_running(intake):
     assert intake["proc"].poll() is None
+
+
+def test_nothing_is_published_while_only_others_than_the_master_subscribe_and_a_file_is_published_once(tmp_path):
+    """The cell's recorder subscribes to /prescriptions too: a prescription published to it alone
+    would be lost. And a file published but not filed (its folder gone) is not published again."""
+    inbox, port, log = tmp_path / "inbox", free_port(), tmp_path / "his_intake.log"
+    env = graph_env()
+    body = (EXAMPLES / "yi_guan_jian_granules.bundle.json").read_bytes()
+    with open(log, "w") as out, running(intake_args(inbox, port), env, lifetime_s=120, cwd=REPO, stdout=out,
+                                        stderr=out), \
+            spinning_node("recorder", int(env["ROS_DOMAIN_ID"])) as recorder:
+        seen: list[Prescription] = []
+        recorder.create_subscription(Prescription, "/prescriptions", seen.append,
+                                     QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        assert wait_until(lambda: f"http://127.0.0.1:{port}" in log.read_text(), TIMEOUT_S), log.read_text()
+        assert wait_until(lambda: recorder.count_publishers("/prescriptions") > 0, TIMEOUT_S)
+        status, outcome = post(port, "/Bundle", body)
+        assert status == 503 and "no master listens" in outcome["issue"][0]["diagnostics"]
+        drop(inbox, EXAMPLES / "yi_guan_jian_raw_herbs.bundle.json", "order-1.json")
+        assert wait_until(lambda: "keeping the file for the next scan" in log.read_text(), TIMEOUT_S)
+        assert seen == [] and (inbox / "order-1.json").exists()
+
+        with spinning_node("master", int(env["ROS_DOMAIN_ID"])) as master:
+            received: list[Prescription] = []
+            master.create_subscription(Prescription, "/prescriptions", received.append,
+                                       QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+            assert wait_until(lambda: len(received) == 1, TIMEOUT_S), log.read_text()[-2000:]
+            shutil.rmtree(inbox / "processed")  # filing the next one fails
+            drop(inbox, EXAMPLES / "yi_guan_jian_granules.bundle.json", "order-2.json")
+            assert wait_until(lambda: "published once, not again" in log.read_text(), TIMEOUT_S), \
+                log.read_text()[-2000:]
+            wait_until(lambda: False, 1.5)  # several more scans
+            assert [m.id for m in received] == ["RX-FHIR-YGJ-0001", "RX-FHIR-YGJ-0002"]
