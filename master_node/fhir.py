@@ -131,8 +131,10 @@ def parse(body: bytes | str) -> Any:
 
 
 def _tree_problem(value: Any) -> str:
-    """Nesting too deep for the walk, or text that is no Unicode (JSON lets a lone surrogate
-    escape through, e.g. "\\ud800", which no message field can carry)."""
+    """Nesting too deep for the walk, text that is no Unicode (JSON lets a lone surrogate
+    escape through, e.g. "\\ud800", which no message field can carry), or text with a control
+    character, which a FHIR string may not hold (R4 datatypes: string) and which a ROS string
+    would not carry whole (it ends at a NUL: "RX-77\\u0000-2" would arrive as "RX-77")."""
     stack = [(value, 1)]
     while stack:
         value, depth = stack.pop()
@@ -143,6 +145,9 @@ def _tree_problem(value: Any) -> str:
                 value.encode("utf-8")
             except UnicodeEncodeError:
                 return f"the text {value[:20]!r} is not valid Unicode"
+            control = next((c for c in value if ord(c) < 32 and c not in "\t\r\n"), None)
+            if control is not None:
+                return f"the text {value[:20]!r} holds the control character U+{ord(control):04X}"
         elif isinstance(value, dict):
             stack.extend((key, depth) for key in value)
             stack.extend((child, depth + 1) for child in value.values())

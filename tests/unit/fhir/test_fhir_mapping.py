@@ -237,6 +237,9 @@ def test_a_bundle_of_one_may_use_its_own_identifier():
     (b"[" * 100000, "not a JSON resource"),
     (b"[" * 70 + b"]" * 70, "deeper than 64"),
     (b'{"resourceType": "MedicationRequest", "note": [{"text": "\\ud800"}]}', "not valid Unicode"),
+    # A ROS string ends at a NUL: the master would get "RX-77" for this id.
+    (b'{"resourceType": "MedicationRequest", "id": "RX-77\\u0000-2"}', "control character U+0000"),
+    (b'{"resourceType": "MedicationRequest", "note": [{"text": "a\\u001bb"}]}', "control character U+001B"),
 ])
 def test_unparseable_bodies(body, words):
     with pytest.raises(fhir.InvalidResource) as e:
