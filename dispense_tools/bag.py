@@ -696,8 +696,12 @@ class BagReader:
         if path.is_dir():
             meta = path / "metadata.yaml"
             if meta.exists():
-                self.metadata = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-                names = self.metadata["relative_file_paths"]
+                try:
+                    self.metadata = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+                    names = [str(name) for name in self.metadata["relative_file_paths"]]
+                except (yaml.YAMLError, TypeError, KeyError) as exc:  # damaged, empty, or not a bag's
+                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else "no content"
+                    raise ValueError(f"metadata.yaml is not a bag's metadata ({type(exc).__name__}: {first})") from None
             else:
                 names = sorted(p.name for p in path.glob("*.mcap"))
             self.files = [path / Path(name).name for name in names]

@@ -583,8 +583,9 @@ def make_report(bag_path, out_html, calibration_json=None) -> list[Path]:
         parts.append(_skipped("no action feedback in the bag matches a dose (record the "
                               "*/_action/feedback topics)"))
     else:
-        parts.append("<p>The coarse/fine switch is not in the dose record; it is detected from the "
-                     "weight curve, where the feed rate drops (grey: the discharging phase).</p>")
+        parts.append("<p>The coarse/fine switch is the one the dose record gives (fine_from_s); a record "
+                     "without it has it detected from the weight curve, where the feed rate drops (grey: "
+                     "the discharging phase).</p>")
         for i, d in enumerate(plotted[:MAX_DOSE_PLOTS]):
             path, switch, source = plot_dose(run, d, files / f"dose_{i:03d}.png")
             pngs.append(path)

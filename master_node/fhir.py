@@ -489,6 +489,10 @@ def _bundle_entries(r: _Reader, bundle: dict) -> tuple[list[str], list[Any]]:
               f"{', '.join(BUNDLE_TYPES)} Bundle", "Bundle.type")
     paths, requests = [], []
     for i, entry in enumerate(r.array(bundle.get("entry"), "Bundle.entry", required=True)):
+        if entry is None:
+            r.add("structure", f"Bundle.entry[{i}] is null; an entry is an object with a resource",
+                  f"Bundle.entry[{i}]")
+            continue
         entry = r.object(entry, f"Bundle.entry[{i}]")
         if entry is None:
             continue

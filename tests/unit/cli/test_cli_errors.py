@@ -73,6 +73,12 @@ def test_bags_that_are_not_there_or_not_bags(tmp_path):
                           cli.EXIT_ERROR, "not a bag")
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file")
     assert_one_line_error(dispense("play", str(tmp_path / "junk.mcap")), cli.EXIT_ERROR, "not a readable bag")
+    for name, metadata in (("damaged", "rosbag2_bagfile_information: {relative_file_paths: [a.mcap"),
+                           ("blank", ""), ("other", "something: else\n")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metadata.yaml").write_text(metadata)
+        assert_one_line_error(dispense("report", str(tmp_path / name), "-o", str(tmp_path / "r.html")),
+                              cli.EXIT_ERROR, "metadata.yaml is not a bag's metadata")
     assert_one_line_error(dispense("play", str(tmp_path / "junk.mcap"), "--rate", "0"), cli.EXIT_USAGE,
                           "--rate must be positive")
     assert_one_line_error(dispense("record", "-o", str(tmp_path / "empty")), cli.EXIT_ERROR, "already exists")

@@ -209,6 +209,7 @@ def test_bundle_refusals():
     bundle = load("yi_guan_jian_granules.bundle.json")
     assert ("value", "Bundle.type") in refused({**bundle, "type": "searchset"})
     assert ("required", "Bundle.entry") in refused({**bundle, "entry": []})
+    assert refused({**bundle, "entry": [None]}) == [("structure", "Bundle.entry[0]")]  # not an empty outcome
     assert ("structure", "Bundle.entry[0].fullUrI") in refused(
         {**bundle, "entry": [{**bundle["entry"][0], "fullUrI": "x"}, *bundle["entry"][1:]]})
     odd = copy.deepcopy(bundle)
