@@ -170,6 +170,7 @@ class _Steps:
         self.extended = False
         self.grams = 0.0
         self.holding_bowl = False
+        self.pour_unknown = False
 
     def enter(self, phase: int) -> None:
         self.phase = phase
@@ -307,7 +308,16 @@ class _Steps:
         self.enter(PHASE_POURING)
         self.extended = True
         self.took(self.driver.extend(cancel=self.cancel).t)
-        self.took(self.driver.pour(self.req.dose_id).t)
+        try:
+            self.took(self.driver.pour(self.req.dose_id).t)
+        except DeviceError as exc:
+            if exc.code not in (errors.DISCONNECTED, errors.TIMEOUT):
+                raise  # refused or failed at the controller: the powder is still in the spoon
+            # The answer was lost, not the command: the spoon may have flipped (the controller
+            # finishes a POUR it has begun), so neither "in the bowl" nor "in the spoon" holds.
+            self.pour_unknown = True
+            raise SequenceError(OUTCOME_UNKNOWN, f"shelf {self.seq.shelf}, pouring: {exc}; whether the spoon "
+                                "emptied into the bowl is unknown: check the bowl and the spoon") from None
         self.out.poured = True
         self.grams = 0.0
         self.took(self.driver.retract().t)
@@ -342,7 +352,7 @@ class _Steps:
             self.driver.move_to(LIFT_SLOT, self.req.profile, timeout_s=self.seq.move_timeout_s)
         except DeviceError as exc:
             self._log("error", f"shelf {self.seq.shelf}: could not make the mechanism safe: {exc}")
-        if self.grams > SPOON_EMPTY_G and not self.out.poured:
+        if self.grams > SPOON_EMPTY_G and not self.out.poured and not self.pour_unknown:
             self.out.error_msg += f"; {self.grams:.2f} g left in the spoon, to be emptied by hand"
 
     def _log(self, level: str, text: str) -> None:

@@ -9,6 +9,7 @@ import threading
 import pytest
 
 from dispense_common import errors
+from dispense_common.errors import DeviceError
 from shelf_weigher_node.driver import ShelfWeigherDriver
 from shelf_weigher_node.sequence import (INVALID_GOAL, LIFT_SLOT, OUTCOME_UNKNOWN, PHASE_POURING, DispenseRequest,
                                          DispenseSequence)
@@ -99,3 +100,21 @@ def test_a_release_the_lift_refused_makes_the_dose_outcome_unknown():
     assert "hold lapsed" in out.error_msg and "check the bowl" in out.error_msg
     status = driver.status()
     assert status.homed and status.slot == LIFT_SLOT and fw.platform.x == pytest.approx(0.0, abs=0.5)
+
+
+def test_a_pour_whose_answer_was_lost_is_of_unknown_outcome_not_left_in_the_spoon():
+    fw, backend = make_shelf()
+
+    class AnswerLost(ShelfWeigherDriver):
+        def pour(self, dose_id, cancel=None, timeout_s=None):
+            super().pour(dose_id, cancel, timeout_s)  # the spoon flips; its answer never arrives
+            raise DeviceError(errors.DISCONNECTED, "port did not come back", "/dev/ttyACM1", "POUR")
+
+    released = []
+    seq = DispenseSequence(AnswerLost(backend), shelf=1, slots=5, bring_bowl=lambda *a: None,
+                           release_bowl=lambda dose_id, medicine, grams: released.append(grams) or True)
+    seq.home()
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
+    assert out.error_code == OUTCOME_UNKNOWN and "check the bowl and the spoon" in out.error_msg, out.error_msg
+    assert "left in the spoon" not in out.error_msg and fw.spoon_g == pytest.approx(0.0, abs=0.01)
+    assert released == [0.0]  # the bowl record does not claim it either way
