@@ -11,6 +11,7 @@ from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
+from dispense_common import errors
 from dispense_common.errors import DeviceError
 from dispense_msgs.action import BringBowlToShelf
 from dispense_msgs.msg import AxisState, BowlContents
@@ -97,9 +98,7 @@ class LiftNode(DeviceNode):
         try:
             with self._motion:
                 self.set_busy(True)
-                # Shelves are numbered from 1 (lowest); the controller counts its switches from 0.
-                # A cancel lets the move end: an ESTOP would lose the lift's position.
-                moved = self.driver.move_to_shelf(goal.shelf - 1, self.param("profile"))
+                moved = self._move(goal.shelf)
         except Exception as exc:  # a DeviceError, or the driver gone with the node stopping
             # The lift is this shelf's from its turn on: a move that failed must free it.
             self.schedule.abandon(goal.shelf)
@@ -112,6 +111,23 @@ class LiftNode(DeviceNode):
             return Result(error_code=Result.CANCELLED, error_msg=f"cancelled; the lift is at shelf {goal.shelf}",
                           position_mm=moved.mm)
         return Result(error_code=Result.NONE, position_mm=moved.mm)
+
+    def _move(self, shelf: int):
+        """Move to a shelf; a stall, or a lift that lost its home in an earlier one, homes and
+        tries once more (powder paper Fig. 24, as the shelf guide does). Shelves are numbered
+        from 1 (lowest), the controller's switches from 0. A cancel lets the move end: an ESTOP
+        would lose the lift's position."""
+        try:
+            return self.driver.move_to_shelf(shelf - 1, self.param("profile"))
+        except DeviceError as exc:
+            if exc.code not in (errors.STALL, errors.NOT_HOMED):
+                raise
+            self.get_logger().warning(f"lift to shelf {shelf}: {exc}; homing and trying once more")
+        self.homed = False  # until the lift is where it says again: the status says so meanwhile
+        self.driver.home()
+        moved = self.driver.move_to_shelf(shelf - 1, self.param("profile"))
+        self.homed = True
+        return moved
 
     def _on_release(self, request, response):
         response.success = self.schedule.release(request.shelf, request.dose_id, request.medicine,
