@@ -58,6 +58,13 @@ class LiftSchedule:
                 self.bowl = Bowl(f"bowl_{self._bowls}", prescription_id)
             return ahead
 
+    def arrived(self, shelf: int) -> None:
+        """The lift is at the shelf that holds it: its hold runs from now, not from its turn, so
+        a long way there does not cut short the time the shelf has to pour."""
+        with self._cv:
+            if self._held_by == shelf:
+                self._held_since = self.clock()
+
     def abandon(self, shelf: int) -> None:
         """The move to the shelf failed: give the lift to the next in line."""
         with self._cv:

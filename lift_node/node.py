@@ -106,6 +106,7 @@ class LiftNode(DeviceNode):
             return Result(error_code=code, error_msg=f"lift to shelf {goal.shelf}: {exc}")
         finally:
             self.set_busy(False)
+        self.schedule.arrived(goal.shelf)
         if cancel.is_set():  # the shelf gave up waiting: it will not pour
             self.schedule.abandon(goal.shelf)
             return Result(error_code=Result.CANCELLED, error_msg=f"cancelled; the lift is at shelf {goal.shelf}",

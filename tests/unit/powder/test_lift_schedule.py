@@ -1,0 +1,49 @@
+"""The lift's schedule (lift_node.bowl.LiftSchedule), on a clock the test moves: shelves served
+in the order they ask, one bowl per prescription, a hold that runs from the lift's arrival, and
+a release only from the shelf that holds the lift."""
+import threading
+
+from lift_node.bowl import LiftSchedule
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def waiting(schedule: LiftSchedule, shelf: int, prescription_id: str) -> threading.Thread:
+    thread = threading.Thread(target=schedule.wait_turn, args=(shelf, prescription_id), daemon=True)
+    thread.start()
+    return thread
+
+
+def test_the_hold_runs_from_the_arrival_not_from_the_turn():
+    clock = Clock()
+    schedule = LiftSchedule(hold_timeout_s=120.0, clock=clock)
+    assert schedule.wait_turn(1, "RX-1") == 0
+    clock.now = 100.0  # a long way to shelf 1
+    schedule.arrived(1)
+    other = waiting(schedule, 2, "RX-1")
+    clock.now = 150.0  # shelf 1 pours: 50 s since the lift arrived
+    other.join(0.3)
+    assert other.is_alive() and schedule.held_by == 1
+    assert schedule.release(1, "RX-1/0/0/0", "Chinese Angelica", 3.0)
+    other.join(2.0)
+    assert not other.is_alive() and schedule.held_by == 2
+    assert (schedule.bowl.prescription_id, schedule.bowl.dose_ids, schedule.bowl.grams) == ("RX-1", ["RX-1/0/0/0"], [3.0])
+
+
+def test_a_hold_never_released_lapses_and_its_late_release_is_refused():
+    clock = Clock()
+    schedule = LiftSchedule(hold_timeout_s=120.0, clock=clock)
+    schedule.wait_turn(1, "RX-1")
+    schedule.arrived(1)
+    other = waiting(schedule, 2, "RX-1")
+    clock.now = 121.0  # shelf 1 went quiet
+    other.join(2.0)
+    assert not other.is_alive() and schedule.held_by == 2
+    assert not schedule.release(1, "RX-1/0/0/0", "Chinese Angelica", 3.0)  # the shelf hears it (sequence)
+    assert schedule.bowl.dose_ids == []
