@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from master_node.safety import DUPLICATE_PRESCRIPTION
+
 # dispense_msgs/msg/PrescriptionStatus constants, in value order.
 STATE_NAMES = ("QUEUED", "ACCEPTED", "REJECTED", "IN_PROGRESS", "DONE", "FAILED")
 TERMINAL_STATES = frozenset({"DONE", "REJECTED", "FAILED"})
@@ -26,14 +28,10 @@ BAR_WIDTH = 24
 CLEAR = "\x1b[H\x1b[2J"
 
 
-# The master answers a copy of a prescription it already has (a resend, a second submit) with
-# REJECTED and this code (master_node.safety) under the same id: the answer is about the copy,
-# not about the order being dispensed, whose state it must not replace.
-DUPLICATE_PRESCRIPTION = "DUPLICATE_PRESCRIPTION"
-
-
 def about_a_copy(status) -> bool:
-    """Whether a PrescriptionStatus answers a copy of a prescription, not the prescription."""
+    """Whether a PrescriptionStatus answers a copy of a prescription, not the prescription. The
+    master answers a copy of one it already has (a resend, a second submit) with REJECTED and
+    this code under the same id; its state is the order's, which the answer must not replace."""
     return status.code == DUPLICATE_PRESCRIPTION
 
 
