@@ -170,7 +170,6 @@ class _Steps:
         self.extended = False
         self.grams = 0.0
         self.holding_bowl = False
-        self.pour_unknown = False
 
     def enter(self, phase: int) -> None:
         self.phase = phase
@@ -315,7 +314,6 @@ class _Steps:
                 raise  # refused or failed at the controller: the powder is still in the spoon
             # The answer was lost, not the command: the spoon may have flipped (the controller
             # finishes a POUR it has begun), so neither "in the bowl" nor "in the spoon" holds.
-            self.pour_unknown = True
             raise SequenceError(OUTCOME_UNKNOWN, f"shelf {self.seq.shelf}, pouring: {exc}; whether the spoon "
                                 "emptied into the bowl is unknown: check the bowl and the spoon") from None
         self.out.poured = True
@@ -352,7 +350,7 @@ class _Steps:
             self.driver.move_to(LIFT_SLOT, self.req.profile, timeout_s=self.seq.move_timeout_s)
         except DeviceError as exc:
             self._log("error", f"shelf {self.seq.shelf}: could not make the mechanism safe: {exc}")
-        if self.grams > SPOON_EMPTY_G and not self.out.poured and not self.pour_unknown:
+        if self.grams > SPOON_EMPTY_G and not self.out.poured and self.out.error_code != OUTCOME_UNKNOWN:
             self.out.error_msg += f"; {self.grams:.2f} g left in the spoon, to be emptied by hand"
 
     def _log(self, level: str, text: str) -> None:
