@@ -293,8 +293,9 @@ class Formulary:
                     f"{container_id}: {grams:g} g on top of {box.stock_g:g} g exceeds its "
                     f"{box.capacity_g:g} g capacity")
             held = [] if box.stock_g <= 0.0 else box.lot.split(LOT_SEPARATOR)
-            lots = LOT_SEPARATOR.join(held + [lot] if lot not in held else held)
-            self._db.execute("UPDATE containers SET lot = ? WHERE id = ?", (lots, container_id))
+            lots = held if lot in held else held + [lot]
+            self._db.execute("UPDATE containers SET lot = ? WHERE id = ?",
+                             (LOT_SEPARATOR.join(lots), container_id))
             self._move(container_id, "refill", grams, after, lot, operator, None)
         return self.container(container_id)
 
