@@ -70,9 +70,9 @@ class Backend:
                     if event.kind == "done":
                         return dict(event.fields)
                     if event.kind == "error":
-                        fields = dict(event.fields)
-                        code = int(fields.pop("code", errors.INTERNAL))
-                        raise DeviceError(code, fields.pop("text", ""), self.label, name, fields)
+                        code, text = protocol.error_of(event.fields)
+                        fields = {k: v for k, v in event.fields.items() if k not in ("code", "text")}
+                        raise DeviceError(code, text, self.label, name, fields)
                     if on_event is not None:
                         on_event(event)
                 if cancel is not None and cancel.is_set():

@@ -288,5 +288,15 @@ def frame_event(frame: Frame) -> Event:
     return Event(_KIND_OF_TYPE[frame.type], frame.name, fields, req_id)
 
 
+def error_of(fields: dict) -> tuple[int, str]:
+    """The code and text of a NAK, an ERR or a rejected RESULT. A code that is not a number is
+    INTERNAL, with the text naming what came, so that the caller still gets a DeviceError (a CRC
+    only proves the bytes arrived as sent, not that the sender wrote a number)."""
+    raw, text = str(fields.get("code", errors.INTERNAL)), fields.get("text", "")
+    if _SEQ_VALUE_RE.match(raw):
+        return int(raw), text
+    return errors.INTERNAL, f"error code {raw!r} is not a number ({text or 'no text'})"
+
+
 def nak_fields(code: int, text: str = "") -> dict:
     return {"code": str(code), "text": text or errors.ERROR_TEXT.get(code, "error")}

@@ -166,7 +166,7 @@ class SerialLink:
                               "(it restarted or another host opened a session); outcome unknown",
                               self.port, job.name)
         if state == "rejected":
-            raise DeviceError(int(reply.get("code", errors.INTERNAL)), reply.get("text", ""), self.port, job.name)
+            raise DeviceError(*protocol.error_of(reply), self.port, job.name)
         # done/error: the controller sends the completion again; accepted: still running.
 
     def _next_seq(self) -> int:
@@ -195,16 +195,16 @@ class SerialLink:
                     self.stats["retransmits"] += 1
                     continue
                 if reply.type == NAK:
-                    code = int(reply.fields.get("code", errors.INTERNAL))
+                    code, text = protocol.error_of(reply.fields)
                     if code in (errors.BAD_CHECKSUM, errors.BAD_FRAME):
                         damaged = reply
                         self.stats["retransmits"] += 1
                         continue
-                    raise DeviceError(code, reply.fields.get("text", ""), self.port, name)
+                    raise DeviceError(code, text, self.port, name)
                 return dict(reply.fields)
             if damaged is not None:
-                raise DeviceError(int(damaged.fields["code"]), f"{damaged.fields.get('text', '')} "
-                                  f"(every one of {attempts} tries)", self.port, name)
+                code, text = protocol.error_of(damaged.fields)
+                raise DeviceError(code, f"{text} (every one of {attempts} tries)", self.port, name)
             raise DeviceError(errors.TIMEOUT, f"no reply after {attempts} tries of "
                               f"{self.ack_timeout_s:g} s", self.port, name)
         finally:

@@ -304,3 +304,37 @@ def test_command_damaged_on_every_try_reports_the_nak(cell):
         backend.request("ECHO", a="1")
     assert info.value.code == errors.BAD_CHECKSUM and "4 tries" in str(info.value)
     assert executed(host, firmware, "ECHO") == 0
+
+
+def reply_to_pending(host, backend, ftype, name, fields):
+    """A CRC-valid frame answering the command the backend is waiting on (its seq)."""
+    pending = backend.link._jobs if ftype == protocol.ERR else backend.link._waiters
+    deadline = time.monotonic() + 5
+    while not pending and time.monotonic() < deadline:
+        time.sleep(0.005)
+    seq = next(iter(pending))
+    if ftype == protocol.ERR:
+        fields = {"req": str(seq), **fields}
+    host.send_raw("fake", protocol.encode(protocol.Frame(seq, ftype, name, fields)))
+
+
+def test_nak_with_a_code_that_is_not_a_number_is_a_device_error_naming_it(cell):
+    host, backend, _ = cell
+    host.drop("fake", frames=100, match=b" ACK ECHO ")
+    thread, outcome = run_in_thread(backend.request, "ECHO", a="1")
+    reply_to_pending(host, backend, protocol.NAK, "ECHO", {"code": "x7", "text": "odd"})
+    thread.join(timeout=10)
+    error = outcome.get("error")
+    assert isinstance(error, DeviceError), outcome
+    assert error.code == errors.INTERNAL and "'x7'" in error.text and "odd" in error.text
+
+
+def test_failed_long_command_with_a_code_that_is_not_a_number_is_a_device_error(cell):
+    host, backend, _ = cell
+    host.drop("fake", match=b" DONE FILL ")
+    thread, outcome = run_in_thread(backend.run, "FILL", grams=1.0, dose="d1")
+    reply_to_pending(host, backend, protocol.ERR, "FILL", {"code": "", "text": "jammed"})
+    thread.join(timeout=10)
+    error = outcome.get("error")
+    assert isinstance(error, DeviceError), outcome
+    assert error.code == errors.INTERNAL and "''" in error.text and "jammed" in error.text
