@@ -10,6 +10,7 @@ launcher starts them, with two instruments swapped in and a client that timestam
   published and when each dose record and final status arrives.
 """
 import contextlib
+import functools
 import json
 import pathlib
 import sys
@@ -60,8 +61,8 @@ def _swap(argv: list[str], module: str, instrumented: str) -> list[str]:
 
 
 class TimedClient(CellClient):
-    def __init__(self, context):
-        super().__init__(context)
+    def __init__(self, context, **operator):
+        super().__init__(context, **operator)
         self.record_ns: dict[str, int] = {}
         self.final_ns: dict[str, int] = {}
         self.bowls: set[tuple[str, str]] = set()  # (bowl id, prescription id) the lift reported
@@ -146,9 +147,10 @@ class TimedClient(CellClient):
 
 @contextlib.contextmanager
 def running(cell: dict, run_dir: pathlib.Path, rate: float, seed: int, master: dict | None = None,
-            bag: bool = False, trace: bool = False):
+            bag: bool = False, trace: bool = False, operator: dict | None = None):
     """Start the cell on its own ROS domain with the instruments; yield (launcher, client).
-    Logs go to run_dir: frames.tsv, disk.tsv (with `bag`), trace.tsv (with `trace`)."""
+    Logs go to run_dir: frames.tsv, disk.tsv (with `bag`), trace.tsv (with `trace`). `operator`
+    (operator_key, operator_id) signs the client's bowl exchanges for a master that requires it."""
     run_dir.mkdir(parents=True, exist_ok=True)
     params = {"require_signatures": False}
     params.update(master or {})
@@ -157,7 +159,8 @@ def running(cell: dict, run_dir: pathlib.Path, rate: float, seed: int, master: d
                              frame_log=run_dir / "frames.tsv", disk_log=run_dir / "disk.tsv",
                              trace_log=run_dir / "trace.tsv" if trace else None)
     # The master, and the recorder: the bag must hold the orders.
-    with cell_with_client(launcher, TimedClient, 2 if bag else 1, fresh_domain_id()) as client:
+    make_client = functools.partial(TimedClient, **(operator or {}))
+    with cell_with_client(launcher, make_client, 2 if bag else 1, fresh_domain_id()) as client:
         yield launcher, client
 
 

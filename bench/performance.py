@@ -278,7 +278,8 @@ def demo(run_dir: pathlib.Path, rate: float, herb: bool, timeout_s: float) -> di
     orders = [signed(d, key, keys.signer_id) for d in wanted.values()]
     cell = load_cell(ROOT / "config" / ("example_cell.yaml" if herb else "powder_only_cell.yaml"))
     master = {"require_signatures": True, "trusted_keys": str(keys.trusted)}
-    with running(cell, run_dir, rate, SEED, master=master, bag=True) as (launcher, client):
+    operator = {"operator_key": key, "operator_id": keys.signer_id}
+    with running(cell, run_dir, rate, SEED, master=master, bag=True, operator=operator) as (launcher, client):
         if not client.wait_ready([1, 2], herb_prefixes=[""] if herb else []):
             raise RuntimeError(f"the demo's cell did not come up; see {run_dir / 'logs'}")
         load_idle = load_avg()

@@ -133,6 +133,14 @@ CREATE TABLE IF NOT EXISTS dose_records (
     error_code INTEGER NOT NULL,
     error_text TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS bowls (
+    cell TEXT NOT NULL,
+    prescription_id TEXT NOT NULL,
+    ready REAL NOT NULL,
+    exchanged REAL,
+    operator_id TEXT NOT NULL DEFAULT '',
+    PRIMARY KEY (cell, prescription_id)
+);
 CREATE TABLE IF NOT EXISTS operator_requests (
     request_id TEXT PRIMARY KEY,
     kind TEXT NOT NULL,
@@ -219,6 +227,31 @@ class Ledger:
         if kind is not None:
             sql, args = sql + " WHERE kind = ?", (kind,)
         return [dict(r) for r in self._db.execute(sql + " ORDER BY created", args)]
+
+    # --- mixing bowls ---------------------------------------------------------------------
+
+    def bowl_ready(self, cell: str, prescription_id: str) -> None:
+        """A powder cell's bowl holds a finished prescription and waits to be taken away."""
+        with transaction(self._db):
+            self._db.execute("INSERT OR IGNORE INTO bowls (cell, prescription_id, ready) VALUES (?, ?, ?)",
+                             (cell, prescription_id, self._clock()))
+
+    def bowl_exchanged(self, cell: str, prescription_id: str, operator_id: str) -> bool:
+        """An operator took the bowl away and put a clean one on the lift. False if that bowl
+        was not waiting."""
+        with transaction(self._db):
+            cur = self._db.execute(
+                "UPDATE bowls SET exchanged = ?, operator_id = ? WHERE cell = ? AND prescription_id = ?"
+                " AND exchanged IS NULL", (self._clock(), operator_id, cell, prescription_id))
+        return cur.rowcount == 1
+
+    def bowls_waiting(self) -> dict[str, str]:
+        """Per powder cell, the prescription whose bowl waits to be taken away."""
+        rows = self._db.execute("SELECT cell, prescription_id FROM bowls WHERE exchanged IS NULL ORDER BY ready")
+        return {r["cell"]: r["prescription_id"] for r in rows}
+
+    def bowls(self) -> list[dict]:
+        return [dict(r) for r in self._db.execute("SELECT * FROM bowls ORDER BY ready")]
 
     # --- prescriptions -------------------------------------------------------------------
 

@@ -54,7 +54,7 @@ _CALIBRATION = {"herb": str, "method": str, "coefficients": [float], "r_squared"
                 "samples": int, "widths_mm": [float], "grams": [float], "params_json": str}
 
 # The signed fields of each kind, as in dispense_msgs (Prescription, Refill.srv,
-# SetClawCalibration.srv); "override" is a pharmacist's override of one rule for one
+# SetClawCalibration.srv, ExchangeBowl.srv); "override" is a pharmacist's override of one rule for one
 # prescription ("RULE_ID:pharmacist:reason" in Prescription.overrides).
 SCHEMAS: dict[str, dict] = {
     "prescription": {"id": str, "prescriber": str, "source": str, "patient": str,
@@ -63,11 +63,12 @@ SCHEMAS: dict[str, dict] = {
     "refill": {"container": str, "medicine_code": str, "grams": float, "lot": str,
                "operator_id": str, "request_id": str},
     "calibrate": {"calibration": _CALIBRATION, "operator_id": str, "request_id": str},
+    "exchange_bowl": {"cell": str, "prescription_id": str, "operator_id": str, "request_id": str},
     "override": {"prescription_id": str, "rule": str, "pharmacist": str, "reason": str},
 }
 # Which field names the signer of each kind.
 SIGNER_FIELD = {"prescription": "signer", "refill": "operator_id", "calibrate": "operator_id",
-                "override": "pharmacist"}
+                "exchange_bowl": "operator_id", "override": "pharmacist"}
 
 
 class AuthError(Exception):
@@ -174,7 +175,7 @@ def signed(fields: Mapping, private_key: Ed25519PrivateKey, signer_id: str,
 # What makes a signed message single-use: a prescription's id, an operator request's
 # request_id, an override's prescription and rule.
 NONCE_FIELDS = {"prescription": ("id",), "refill": ("request_id",), "calibrate": ("request_id",),
-                "override": ("prescription_id", "rule")}
+                "exchange_bowl": ("request_id",), "override": ("prescription_id", "rule")}
 
 
 def nonce(fields: Any, kind: str = "prescription") -> str:

@@ -4,6 +4,7 @@
     dispense watch [PRESCRIPTION_ID]
     dispense inventory [MEDICINE]
     dispense refill CONTAINER GRAMS --lot LOT --operator ID [--medicine CODE] [--sign KEY]
+    dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
     dispense play BAG [--rate R]
@@ -342,24 +343,43 @@ def cmd_inventory(args) -> int:
     return EXIT_OK
 
 
-def cmd_refill(args) -> int:
+def _sign_request(request, args, kind: str) -> None:
     from dispense_common import signing
+
+    if args.sign:
+        try:
+            request.signature = signing.sign(request, signing.load_private_key(args.sign), args.operator,
+                                             kind=kind)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+
+
+def cmd_refill(args) -> int:
     from dispense_msgs.srv import Refill
 
     request = Refill.Request(container=args.container, medicine_code=args.medicine or "", grams=args.grams,
                              lot=args.lot, operator_id=args.operator, request_id=f"refill/{uuid.uuid4()}")
-    if args.sign:
-        try:
-            request.signature = signing.sign(request, signing.load_private_key(args.sign), args.operator,
-                                             kind="refill")
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
+    _sign_request(request, args, "refill")
     with Session(args.timeout) as session:
         response = session.call(Refill, "/master/refill", request)
     if not response.success:
         raise CliError(response.message)
     item = response.item
     print(f"{response.message}; {item.container} now holds {item.grams:.1f} g of {item.medicine}")
+    return EXIT_OK
+
+
+def cmd_exchange_bowl(args) -> int:
+    from dispense_msgs.srv import ExchangeBowl
+
+    request = ExchangeBowl.Request(cell=args.cell, prescription_id=args.prescription_id,
+                                   operator_id=args.operator, request_id=f"exchange_bowl/{uuid.uuid4()}")
+    _sign_request(request, args, "exchange_bowl")
+    with Session(args.timeout) as session:
+        response = session.call(ExchangeBowl, "/master/exchange_bowl", request)
+    if not response.success:
+        raise CliError(response.message)
+    print(response.message)
     return EXIT_OK
 
 
@@ -507,6 +527,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lot", required=True, help="stock lot poured in")
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--medicine", metavar="CODE", help="medicine code; must match the container's")
+    p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
+
+    p = command("exchange-bowl", cmd_exchange_bowl, "confirm that a finished prescription's bowl was taken "
+                "off a powder cell's lift and a clean one put in its place")
+    p.add_argument("cell", help="the powder cell, e.g. powder")
+    p.add_argument("prescription_id", help="whose bowl was taken away (as on its label)")
+    p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
 
     p = command("calibrate", cmd_calibrate, "run the herb paper §3.1 claw calibration on the simulated "

@@ -10,6 +10,7 @@ every dose is within its tolerance against ground truth and the bag reads back.
     python -m dispense_tools.demo [--rate 30] [--seed 7] [--only granules|raw_herbs]
 """
 import argparse
+import functools
 import pathlib
 import sys
 import threading
@@ -21,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from dispense_common.signing import ensure_dev_keys, load_private_key, signed
 from dispense_msgs.msg import DoseRecord, Prescription, PrescriptionItem, PrescriptionStatus, SimTruth
 from dispense_tools.bag import BagReader
+from dispense_tools.bowl_operator import BowlOperator
 from dispense_tools.launcher import ROOT, Launcher, LaunchError, cell_with_client, load_cell
 from dispense_tools.progress import about_a_copy
 
@@ -57,8 +59,10 @@ def to_message(d: dict) -> Prescription:
 class DemoClient(Node):
     """Submits the prescriptions and collects statuses, dose records and ground truth."""
 
-    def __init__(self, context=None):
+    def __init__(self, context=None, operator_key=None, operator_id: str = "sim-operator"):
         super().__init__("demo_client", context=context)
+        # The simulated cell's technician, who takes each finished bowl away at once.
+        self.bowl_operator = BowlOperator(self, operator_id, operator_key)
         self.lock = threading.Lock()
         self.status: dict[str, PrescriptionStatus] = {}
         self.records: dict[str, DoseRecord] = {}
@@ -73,6 +77,7 @@ class DemoClient(Node):
     def _on_status(self, msg):
         if about_a_copy(msg):
             return
+        self.bowl_operator.on_status(msg)
         with self.lock:
             previous = self.status.get(msg.prescription_id)
             self.status[msg.prescription_id] = msg
@@ -148,7 +153,8 @@ def main(argv=None) -> int:
     wall0 = time.monotonic()
     client, finished = None, False
     try:
-        with cell_with_client(launcher, DemoClient, listeners=2) as client:  # the bag must hold the orders
+        make_client = functools.partial(DemoClient, operator_key=key, operator_id=keys.signer_id)
+        with cell_with_client(launcher, make_client, listeners=2) as client:  # the bag must hold the orders
             for kind, order in orders.items():
                 print(f"demo: submitting {order['id']} ({order['formula']}, {kind}, {order['doses']} "
                       f"{'doses' if kind == 'granules' else 'packets'})", flush=True)

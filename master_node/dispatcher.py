@@ -11,6 +11,9 @@ sent: the prescription as received, its planned doses, each dispatch, each resul
 A powder cell has one mixing bowl, which the lift brings to each shelf in turn, so granule
 prescriptions take a cell's shelves one at a time, in the order they came: a shelf is not sent
 the next prescription's dose while the bowl still waits for one of the current prescription's.
+Once a granule prescription has ended, its bowl must be taken off the lift and a clean one put
+in its place before the cell's next granule prescription begins: an operator confirms that
+exchange (`exchange_bowl`), which the ledger keeps, so a restart does not forget a full bowl.
 
 A pharmacy may have several cells. Each prescription goes whole to one cell: of the online cells
 that hold all of it, the one with the least work queued. A cell taken offline takes no new
@@ -37,6 +40,8 @@ from master_node.validation import MAX_ID_LENGTH, Prescription, validate
 
 # PrescriptionStatus.msg states.
 QUEUED, ACCEPTED, REJECTED, IN_PROGRESS, DONE, FAILED = range(6)
+# How a final status begins to tell that the prescription's bowl waits to be taken away.
+BOWL_READY = "bowl ready"
 _LEDGER_STATE = {ACCEPTED: "accepted", REJECTED: "rejected", IN_PROGRESS: "in_progress",
                  DONE: "done", FAILED: "failed"}
 
@@ -80,6 +85,7 @@ class Backlog:
     in_flight: set[str]  # queues whose device has a dose now
     out_of_service: dict[str, str]  # queue -> why its device cannot serve
     offline_cells: list[str]
+    bowls_waiting: dict[str, str] = dataclasses.field(default_factory=dict)  # cell -> whose bowl is full
 
 
 @dataclasses.dataclass
@@ -89,13 +95,15 @@ class _Order:
     done: int = 0
     failed: list = dataclasses.field(default_factory=list)  # (item label, error text)
     cell: str = ""
+    kind: str = ""  # granules | raw_herbs
 
 
 class Dispatcher:
     def __init__(self, formulary: Formulary, ledger: Ledger, publish_status: Callable,
                  publish_record: Callable, send_goal: Callable, plan_config: PlanConfig = PlanConfig(),
                  authenticate: Callable[[object], StatusUpdate | None] | None = None,
-                 on_stock_low: Callable[[str, float], None] | None = None):
+                 on_stock_low: Callable[[str, float], None] | None = None,
+                 confirm_bowl_exchange: bool = True):
         self.formulary = formulary
         self.ledger = ledger
         self._held: list | None = None  # (emit, what) held until the ledger has committed
@@ -114,6 +122,10 @@ class Dispatcher:
         self._sent_before_restart: set[str] = set()  # dose ids a device may have begun unrecorded
         self._offline_cells: set[str] = set()
         self._queue_cell = {box.queue: box.cell for box in formulary.containers()}
+        # Off only where something outside the cell takes each bowl away on its own.
+        self.confirm_bowl_exchange = confirm_bowl_exchange
+        self._full_bowls: dict[str, str] = ledger.bowls_waiting()  # cell -> prescription whose bowl it is
+        self._told_bowl_wait: set[str] = set()  # prescriptions told they wait for a clean bowl
 
     def _after_commit(self, emit: Callable) -> Callable:
         def call(what):
@@ -162,7 +174,7 @@ class Dispatcher:
             self.ledger.add_doses(pid, order_plan.goals)
             goals = order_plan.goals
             cell = goals[0].cell
-            self._orders[pid] = _Order(pid, total=len(goals), cell=cell)
+            self._orders[pid] = _Order(pid, total=len(goals), cell=cell, kind=order_plan.kind)
             reason = "; ".join(verdict.warnings)
             update = StatusUpdate(pid, ACCEPTED, "", reason, "", 0, len(goals), cell)
             self.publish_status(update)
@@ -218,7 +230,8 @@ class Dispatcher:
                                done=sum(d["state"] in ("done", "failed") for d in doses),
                                failed=[_failure(r) for r in self.ledger.records(pid)
                                        if r.outcome != OUTCOME_OK],
-                               cell=owed[0].cell if owed else "")
+                               cell=owed[0].cell if owed else "",
+                               kind=self.ledger.prescription(pid)["received"].get("kind", ""))
                 self._orders[pid] = order
                 resumed.append(order)
                 self._queue(owed)
@@ -355,6 +368,9 @@ class Dispatcher:
                 continue
             if goals[0].kind == "granules" and goals[0].prescription_id != holders.get(goals[0].cell):
                 continue  # the bowl is another prescription's
+            if goals[0].kind == "granules" and goals[0].cell in self._full_bowls:
+                self._tell_bowl_wait(goals[0])
+                continue  # the last prescription's bowl is still on the lift
             if goals[0].cell in self._offline_cells and not self._started(goals[0].prescription_id):
                 continue  # an offline cell begins nothing new
             goal = goals.popleft()
@@ -433,7 +449,7 @@ class Dispatcher:
             return Backlog(in_progress=len({g.prescription_id for g in self._owed()}),
                            waiting={queue: len(goals) for queue, goals in self._queues.items()},
                            in_flight=set(self._in_flight), out_of_service=dict(self._out_of_service),
-                           offline_cells=sorted(self._offline_cells))
+                           offline_cells=sorted(self._offline_cells), bowls_waiting=dict(self._full_bowls))
 
     def _record(self, goal: Goal, result: DeviceResult) -> DoseRecord:
         if not math.isfinite(result.measured_g):
@@ -495,15 +511,60 @@ class Dispatcher:
             self.ledger.set_prescription_state(order.prescription_id, "in_progress")
         elif order.failed:
             item, text = order.failed[0]
-            reason = "; ".join(f"{i}: {t}" for i, t in order.failed)
+            failures = "; ".join(f"{i}: {t}" for i, t in order.failed)
+            bowl = self._bowl_full(order)
+            reason = f"{failures}; {bowl}" if bowl else failures
             update = StatusUpdate(order.prescription_id, FAILED, "DOSE_FAILED", reason, item,
                                   order.done, order.total, order.cell)
             self.ledger.set_prescription_state(order.prescription_id, "failed", reason)
         else:
-            update = StatusUpdate(order.prescription_id, DONE, done=order.done, total=order.total,
-                                  cell=order.cell)
+            update = StatusUpdate(order.prescription_id, DONE, reason=self._bowl_full(order), done=order.done,
+                                  total=order.total, cell=order.cell)
             self.ledger.set_prescription_state(order.prescription_id, "done")
         self.publish_status(update)
+
+    def exchange_bowl(self, cell: str, prescription_id: str, operator_id: str) -> str:
+        """An operator has taken `prescription_id`'s bowl off `cell`'s lift and put a clean one
+        in its place: the cell's next granule prescription may begin. Raises ValueError, naming
+        the bowl that is waiting, when that is not the bowl the cell waits to have taken."""
+        if not operator_id.strip():
+            raise ValueError("name the operator who took the bowl away (operator_id)")
+        with self._lock, self._one_commit():
+            waiting = self._full_bowls.get(cell)
+            if waiting is None:
+                held = ", ".join(f"{c}: {p}" for c, p in sorted(self._full_bowls.items())) or "none"
+                raise ValueError(f"no bowl waits to be taken off cell {cell!r} (bowls waiting: {held})")
+            if waiting != prescription_id:
+                raise ValueError(f"the bowl on cell {cell!r} holds {waiting!r}, not {prescription_id!r}: "
+                                 "check the label of the bowl taken away")
+            self.ledger.bowl_exchanged(cell, prescription_id, operator_id)
+            del self._full_bowls[cell]
+            self._pump()
+            return f"bowl of {prescription_id} taken off cell {cell!r}; a clean bowl is on the lift"
+
+    def bowls_waiting(self) -> dict[str, str]:
+        with self._lock:
+            return dict(self._full_bowls)
+
+    def _bowl_full(self, order: _Order) -> str:
+        """A granule order has ended: its bowl waits to be taken away. What to tell the operator."""
+        if order.kind != "granules" or not self.confirm_bowl_exchange or not order.cell:
+            return ""
+        self.ledger.bowl_ready(order.cell, order.prescription_id)
+        self._full_bowls[order.cell] = order.prescription_id
+        return (f"{BOWL_READY}: take it off the lift of cell {order.cell!r}, put a clean one in its place "
+                f"and confirm (exchange_bowl {order.cell} {order.prescription_id})")
+
+    def _tell_bowl_wait(self, goal: Goal) -> None:
+        if goal.prescription_id in self._told_bowl_wait:
+            return
+        self._told_bowl_wait.add(goal.prescription_id)
+        order = self._orders[goal.prescription_id]
+        waiting = self._full_bowls[goal.cell]
+        self.publish_status(StatusUpdate(
+            goal.prescription_id, ACCEPTED, "WAITING_FOR_BOWL",
+            f"waits for the bowl of {waiting} to be taken off cell {goal.cell!r} and a clean one put "
+            f"on the lift (exchange_bowl {goal.cell} {waiting})", "", order.done, order.total, goal.cell))
 
     def _drop_remaining(self, failed: Goal) -> None:
         """A failed dose stops the rest of its item (same medicine, same container): later

@@ -24,7 +24,7 @@ from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
                                Prescription, PrescriptionStatus, SimTruth)
-from dispense_msgs.srv import GetClawCalibration, GetInventory, Refill, SetClawCalibration
+from dispense_msgs.srv import ExchangeBowl, GetClawCalibration, GetInventory, Refill, SetClawCalibration
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin
@@ -66,6 +66,8 @@ def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog,
             value += f"; out of service: {backlog.out_of_service[queue]}"
         values[f"queue {queue}"] = value
     values["offline cells"] = ", ".join(backlog.offline_cells) or "none"
+    values["bowls to take away"] = ", ".join(f"{cell}: {pid}" for cell, pid in sorted(backlog.bowls_waiting.items())) \
+        or "none"
     return diagnostics.Status(level, message, values)
 
 
@@ -92,6 +94,9 @@ class MasterNode(Node):
         self._declare("require_signatures", True,
                       "accept only prescriptions signed by a trusted key (off only on a simulated cell)")
         self._declare("trusted_keys", "config/keys/trusted", "folder or YAML of trusted public keys")
+        self._declare("confirm_bowl_exchange", True,
+                      "a powder cell's next granule prescription waits until an operator confirms (exchange_bowl) "
+                      "that the last one's bowl was taken off the lift; off only where a conveyor takes each bowl")
 
         state_dir = pathlib.Path(self._param("state_dir"))
         state_dir.mkdir(parents=True, exist_ok=True)
@@ -125,7 +130,8 @@ class MasterNode(Node):
             self.formulary, self.ledger, self._publish_status, self._publish_record, self._send_goal,
             PlanConfig(self._param("spoon_capacity_g"), self._param("granule_tolerance_g"),
                        self._param("herb_threshold_g")),
-            on_stock_low=self._stock_low, authenticate=self._make_authenticator())
+            on_stock_low=self._stock_low, authenticate=self._make_authenticator(),
+            confirm_bowl_exchange=self._param("confirm_bowl_exchange"))
         self._operator_verifier = (
             Verifier.from_path(self._param("trusted_keys"), seen=self.ledger.knows_request)
             if self._param("require_signatures") else None)
@@ -139,6 +145,7 @@ class MasterNode(Node):
         self.create_subscription(SimTruth, "/sim/ground_truth", self._on_truth, INTAKE)
         self.create_service(GetInventory, "~/get_inventory", self._get_inventory)
         self.create_service(Refill, "~/refill", self._refill)
+        self.create_service(ExchangeBowl, "~/exchange_bowl", self._exchange_bowl)
         self.create_service(GetClawCalibration, "~/get_claw_calibration", self._get_calibration)
         self.create_service(SetClawCalibration, "~/set_claw_calibration", self._set_calibration)
         # A device node that restarts publishes its status afresh: its sequence numbers start
@@ -394,6 +401,21 @@ class MasterNode(Node):
             response.message = f"refill refused: {exc}"
         self._keep("refill", request, response)
         self._publish_inventory()
+        return response
+
+    def _exchange_bowl(self, request, response):
+        refusal = self._refused("exchange_bowl", request)
+        if refusal:
+            response.success, response.message = False, f"bowl exchange refused: {refusal}"
+            return response
+        try:
+            response.message = self.dispatcher.exchange_bowl(request.cell, request.prescription_id,
+                                                             request.operator_id)
+            response.success = True
+            self.get_logger().info(f"{response.message} (by {request.operator_id!r})")
+        except ValueError as exc:
+            response.success, response.message = False, f"bowl exchange refused: {exc}"
+        self._keep("exchange_bowl", request, response)
         return response
 
     def _get_calibration(self, request, response):

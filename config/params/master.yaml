@@ -13,3 +13,5 @@
     # turns authentication on.
     require_signatures: false
     trusted_keys: config/keys/trusted
+    # Each granule prescription's bowl is taken away and confirmed before the next one pours.
+    confirm_bowl_exchange: true

@@ -11,3 +11,5 @@
     # Production: only orders signed by a trusted key (see config/keys/README.md).
     require_signatures: true
     trusted_keys: config/keys/trusted
+    # Each granule prescription's bowl is taken away and confirmed before the next one pours.
+    confirm_bowl_exchange: true

@@ -1,5 +1,6 @@
 """A test's view of a running cell: start it, submit prescriptions, collect what comes back."""
 import contextlib
+import functools
 import pathlib
 import threading
 import time
@@ -8,6 +9,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from dispense_msgs.msg import BowlContents, DoseRecord, PrescriptionStatus, SimTruth
+from dispense_tools.bowl_operator import BowlOperator
 from dispense_tools.demo import to_message
 from dispense_tools.launcher import ROOT, Launcher, cell_with_client, load_cell
 from dispense_tools.progress import about_a_copy
@@ -20,8 +22,9 @@ FINAL = (PrescriptionStatus.REJECTED, PrescriptionStatus.DONE, PrescriptionStatu
 
 
 class CellClient(Node):
-    def __init__(self, context):
+    def __init__(self, context, bowl_operator: bool = True, operator_key=None, operator_id: str = "sim-operator"):
         super().__init__("test_cell_client", context=context)
+        self.bowl_operator = BowlOperator(self, operator_id, operator_key) if bowl_operator else None
         self.lock = threading.Lock()
         self.statuses: dict[str, list] = {}
         self.records: dict[str, DoseRecord] = {}
@@ -39,6 +42,8 @@ class CellClient(Node):
     def _status(self, msg):
         with self.lock:
             self.statuses.setdefault(msg.prescription_id, []).append(msg)
+        if self.bowl_operator is not None:
+            self.bowl_operator.on_status(msg)
 
     def _record(self, msg):
         with self.lock:
@@ -76,15 +81,17 @@ class CellClient(Node):
 
 @contextlib.contextmanager
 def running_cell(tmp_path: pathlib.Path, cell_file: str = "config/powder_only_cell.yaml", rate: float = 60.0,
-                 seed: int = 7, master: dict | None = None, nodes: dict | None = None):
+                 seed: int = 7, master: dict | None = None, nodes: dict | None = None, bowl_operator: bool = True):
     """Start the cell on its own ROS domain; yield (launcher, client); stop everything.
-    `master` and `nodes` ({node name: params}) add to the nodes' parameters."""
+    `master` and `nodes` ({node name: params}) add to the nodes' parameters. The client takes
+    every finished bowl away (BowlOperator) unless `bowl_operator` is False."""
     params = {"require_signatures": False}
     params.update(master or {})
     launcher = Launcher(load_cell(ROOT / cell_file), tmp_path / "logs", rate=rate, seed=seed,
                         state_dir=tmp_path / "state", extra_params={**(nodes or {}), "master": params})
     try:
-        with cell_with_client(launcher, CellClient, domain_id=fresh_domain_id()) as client:
+        make_client = functools.partial(CellClient, bowl_operator=bowl_operator)
+        with cell_with_client(launcher, make_client, domain_id=fresh_domain_id()) as client:
             yield launcher, client
     except BaseException:
         print_log_tails(tmp_path / "logs")  # pytest shows them with the failure

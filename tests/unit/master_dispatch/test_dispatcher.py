@@ -147,10 +147,87 @@ def test_granule_prescriptions_take_the_one_bowl_in_turn(stores):
         goal = next(g for g in cell.sent if g.prescription_id == "RX-G1")
         cell.sent.remove(goal)
         d.on_result(goal, DeviceResult(errors.OK, measured_g=goal.target_g, device=f"/{goal.queue}"))
-    assert [s.state for s in cell.statuses if s.prescription_id == "RX-G1"][-1] == DONE
+    done = [s for s in cell.statuses if s.prescription_id == "RX-G1"][-1]
+    assert done.state == DONE and "bowl ready" in done.reason and "exchange_bowl powder RX-G1" in done.reason
+    assert not cell.sent, "RX-G2 began before RX-G1's bowl was taken away"
+    waiting = [s for s in cell.statuses if s.prescription_id == "RX-G2"][-1]
+    assert waiting.code == "WAITING_FOR_BOWL" and "RX-G1" in waiting.reason
+    d.exchange_bowl("powder", "RX-G1", "tech-7")
     assert {g.prescription_id for g in cell.sent} == {"RX-G2"} and len(cell.sent) == 2
     answer_all(cell, d)
     assert [s.state for s in cell.statuses if s.prescription_id == "RX-G2"][-1] == DONE
+    assert d.bowls_waiting() == {"powder": "RX-G2"}
+
+
+def finish_one(cell, d, prescription):
+    d.submit(prescription)
+    answer_all(cell, d)
+
+
+def test_a_bowl_exchange_names_the_bowl_that_waits_when_it_is_not_that_one(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    with pytest.raises(ValueError, match="no bowl waits to be taken off cell 'powder'"):
+        d.exchange_bowl("powder", "RX-G1", "tech-7")
+    finish_one(cell, d, {**GRANULES, "doses": 1})
+    with pytest.raises(ValueError, match="the bowl on cell 'powder' holds 'RX-G1', not 'RX-G0'"):
+        d.exchange_bowl("powder", "RX-G0", "tech-7")
+    with pytest.raises(ValueError, match="no bowl waits to be taken off cell 'herbs'.*powder: RX-G1"):
+        d.exchange_bowl("herbs", "RX-G1", "tech-7")
+    assert d.exchange_bowl("powder", "RX-G1", "tech-7").startswith("bowl of RX-G1 taken off")
+    with pytest.raises(ValueError, match="no bowl waits"):
+        d.exchange_bowl("powder", "RX-G1", "tech-7")
+    [bowl] = ledger.bowls()
+    assert (bowl["cell"], bowl["prescription_id"], bowl["operator_id"]) == ("powder", "RX-G1", "tech-7")
+    assert bowl["exchanged"] >= bowl["ready"]
+
+
+def test_a_full_bowl_still_waits_after_a_restart(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    finish_one(cell, cell.dispatcher(formulary, ledger), {**GRANULES, "doses": 1})
+    restarted = FakeCell()
+    d = restarted.dispatcher(formulary, ledger)
+    d.resume()
+    d.submit({**GRANULES, "id": "RX-G2", "doses": 1})
+    assert not restarted.sent, "the restarted master forgot RX-G1's bowl on the lift"
+    d.exchange_bowl("powder", "RX-G1", "tech-7")
+    assert {g.prescription_id for g in restarted.sent} == {"RX-G2"}
+
+
+def test_a_failed_prescription_leaves_its_bowl_to_be_taken_away_too(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    answer_all(cell, d, errors.STALL, "guide stalled")
+    failed = cell.statuses[-1]
+    assert failed.state == FAILED and "guide stalled" in failed.reason and "bowl ready" in failed.reason
+    assert d.bowls_waiting() == {"powder": "RX-G1"}
+
+
+def test_raw_herb_packets_need_no_bowl_exchange(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    herbs = {"id": "RX-H1", "kind": "raw_herbs", "doses": 1, "prescriber": "Dr Lin",
+             "items": [{"medicine": "Chinese Angelica", "amount": 9.0, "unit": "g"}]}
+    finish_one(cell, d, herbs)
+    assert cell.statuses[-1].state == DONE and d.bowls_waiting() == {}
+    d.submit({**herbs, "id": "RX-H2"})
+    assert {g.prescription_id for g in cell.sent} == {"RX-H2"}
+
+
+def test_a_cell_without_confirmation_needs_no_exchange(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = Dispatcher(formulary, ledger, cell.statuses.append, cell.records.append, cell.sent.append,
+                   confirm_bowl_exchange=False)
+    finish_one(cell, d, {**GRANULES, "doses": 1})
+    d.submit({**GRANULES, "id": "RX-G2", "doses": 1})
+    assert {g.prescription_id for g in cell.sent} == {"RX-G2"}
+    assert d.bowls_waiting() == {} and "bowl" not in cell.statuses[-1].reason
 
 
 def test_doses_for_a_device_out_of_service_fail_naming_it_instead_of_waiting(stores):
@@ -167,6 +244,7 @@ def test_doses_for_a_device_out_of_service_fail_naming_it_instead_of_waiting(sto
     assert final.state == FAILED and "motor stalled" in final.reason
     assert len(ledger.records("RX-G1")) == 3  # every planned dose is on record
     d.out_of_service("shelf_1", None)  # back in service: the next order is served in full
+    d.exchange_bowl("powder", "RX-G1", "tech-7")
     d.submit({**GRANULES, "id": "RX-G3", "doses": 1})
     assert "shelf_1" in {g.queue for g in cell.sent}
     answer_all(cell, d)

@@ -32,6 +32,9 @@ class Pharmacy:
         for goal in [g for g in self.sent if pid is None or g.prescription_id == pid]:
             self.sent.remove(goal)
             self.d.on_result(goal, DeviceResult(errors.OK, measured_g=goal.target_g, device=f"/{goal.queue}"))
+        # An operator here takes every full bowl away at once (test_dispatcher.py has the waits).
+        for cell, pid in self.d.bowls_waiting().items():
+            self.d.exchange_bowl(cell, pid, "tech-7")
 
     def final(self, pid):
         return [s for s in self.statuses if s.prescription_id == pid][-1]

@@ -1,0 +1,51 @@
+"""One bowl per prescription, over DDS: a powder cell's next granule prescription waits until an
+operator confirms, with `dispense exchange-bowl`, that the last one's bowl was taken off the lift."""
+import os
+import subprocess
+import time
+
+import pytest
+
+from dispense_msgs.msg import PrescriptionStatus
+from tests.graph.cell_client import running_cell
+from tests.graph.powder.test_powder_cell import granules
+from tests.ros_graph import python_cmd
+
+pytestmark = pytest.mark.timeout(240)
+
+FIRST = granules("RX-BOWL-1", [("Chinese Angelica", 0.8, "g")], doses=1)
+SECOND = granules("RX-BOWL-2", [("Chinese Angelica", 0.6, "g")], doses=1)
+
+
+def exchange_bowl(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
+                           *python_cmd("-m", "dispense_tools.cli", "exchange-bowl", *args)],
+                          env=dict(os.environ), capture_output=True, text=True, timeout=90)
+
+
+def test_the_next_prescription_waits_for_the_bowl_to_be_taken_away(tmp_path):
+    with running_cell(tmp_path, bowl_operator=False) as (launcher, cell):
+        cell.submit(FIRST)
+        cell.submit(SECOND)
+        done = cell.final(FIRST["id"], 150)
+        assert done is not None and done.state == PrescriptionStatus.DONE, done
+        assert "bowl ready" in done.reason and "exchange_bowl powder RX-BOWL-1" in done.reason
+        deadline = time.monotonic() + 30
+        while "WAITING_FOR_BOWL" not in [s.code for s in cell.statuses.get(SECOND["id"], [])]:
+            assert time.monotonic() < deadline, cell.statuses.get(SECOND["id"])
+            time.sleep(0.1)
+        time.sleep(3.0)  # at 60x: three simulated minutes in which nothing of RX-BOWL-2 may move
+        assert not cell.records_of(SECOND["id"]) and cell.bowl.prescription_id == FIRST["id"]
+
+        wrong = exchange_bowl("powder", SECOND["id"], "--operator", "tech-7")
+        assert wrong.returncode == 1
+        assert "holds 'RX-BOWL-1', not 'RX-BOWL-2'" in wrong.stderr, wrong.stderr
+        right = exchange_bowl("powder", FIRST["id"], "--operator", "tech-7")
+        assert right.returncode == 0, right.stderr
+        assert "bowl of RX-BOWL-1 taken off cell 'powder'" in right.stdout
+
+        second = cell.final(SECOND["id"], 150)
+        assert second is not None and second.state == PrescriptionStatus.DONE, second
+        assert cell.bowl.prescription_id == SECOND["id"]
+        assert [r.measured_g for r in cell.records_of(SECOND["id"])] == pytest.approx([cell.bowl.total_g])
+        assert not launcher.check(), "a node died"
