@@ -15,10 +15,12 @@ from master_node.dispatcher import BOWL_READY
 
 
 class BowlOperator:
-    def __init__(self, node, operator_id: str = "sim-operator", key=None):
-        """`key`: the operator's Ed25519 private key, for a master that requires signatures."""
+    def __init__(self, node, operator_id: str = "sim-operator", key=None, on_answer=None):
+        """`key`: the operator's Ed25519 private key, for a master that requires signatures.
+        `on_answer(cell, prescription_id, success, message)` is called with each answer."""
         self.operator_id = operator_id
         self.key = key
+        self.on_answer = on_answer
         self.client = node.create_client(ExchangeBowl, "/master/exchange_bowl")
         self._asked: set[tuple[str, str]] = set()
         self.answers: list[tuple[str, str, bool, str]] = []  # (cell, prescription, success, message)
@@ -34,5 +36,10 @@ class BowlOperator:
                                        operator_id=self.operator_id, request_id=f"exchange_bowl/{uuid.uuid4()}")
         if self.key is not None:
             request.signature = signing.sign(request, self.key, self.operator_id, kind="exchange_bowl")
-        self.client.call_async(request).add_done_callback(
-            lambda future: self.answers.append((*bowl, future.result().success, future.result().message)))
+        self.client.call_async(request).add_done_callback(lambda future: self._answered(bowl, future.result()))
+
+    def _answered(self, bowl, response) -> None:
+        answer = (*bowl, response.success, response.message)
+        self.answers.append(answer)
+        if self.on_answer is not None:
+            self.on_answer(*answer)

@@ -62,7 +62,7 @@ class DemoClient(Node):
     def __init__(self, context=None, operator_key=None, operator_id: str = "sim-operator"):
         super().__init__("demo_client", context=context)
         # The simulated cell's technician, who takes each finished bowl away at once.
-        self.bowl_operator = BowlOperator(self, operator_id, operator_key)
+        self.bowl_operator = BowlOperator(self, operator_id, operator_key, on_answer=self._on_bowl)
         self.lock = threading.Lock()
         self.status: dict[str, PrescriptionStatus] = {}
         self.records: dict[str, DoseRecord] = {}
@@ -85,6 +85,10 @@ class DemoClient(Node):
             detail = f": {msg.reason}" if msg.reason and msg.state in (2, 5) else ""
             print(f"  {msg.prescription_id}: {STATES.get(msg.state, msg.state)}"
                   f" ({msg.done}/{msg.total}){detail}", flush=True)
+
+    @staticmethod
+    def _on_bowl(cell, prescription_id, success, message):
+        print(f"  {prescription_id}: {message}", flush=True)
 
     def _on_record(self, msg):
         with self.lock:

@@ -1,5 +1,5 @@
-"""Operator requests to a master with authentication on, the master in its own process: refills
-and claw calibrations must be signed by a trusted key, and each signed request is single-use by
+"""Operator requests to a master with authentication on, the master in its own process: refills,
+bowl exchanges and claw calibrations must be signed by a trusted key, and each signed request is single-use by
 its request_id. Every request that passes authentication is kept in the ledger."""
 import json
 import shutil
@@ -10,7 +10,7 @@ import pytest
 from dispense_common import signing
 from dispense_common.ledger import Ledger
 from dispense_msgs.msg import ClawCalibration
-from dispense_msgs.srv import Refill, SetClawCalibration
+from dispense_msgs.srv import ExchangeBowl, Refill, SetClawCalibration
 from master_node.formulary import DATA_DIR
 from tests.ros_graph import graph_env, python_cmd, running, spinning_node
 
@@ -37,8 +37,10 @@ def master(tmp_path_factory):
         refill = node.create_client(Refill, "/master/refill")
         calibrate = node.create_client(SetClawCalibration, "/master/set_claw_calibration")
         assert refill.wait_for_service(timeout_sec=TIMEOUT_S), log.read_text()[-2000:]
+        exchange = node.create_client(ExchangeBowl, "/master/exchange_bowl")
         assert calibrate.wait_for_service(timeout_sec=TIMEOUT_S)
-        yield {"refill": refill, "calibrate": calibrate, "tmp": tmp,
+        assert exchange.wait_for_service(timeout_sec=TIMEOUT_S)
+        yield {"refill": refill, "calibrate": calibrate, "exchange": exchange, "tmp": tmp,
                "key": signing.load_private_key(tmp / "keys" / "op_wu.pem"),
                "rogue": signing.load_private_key(tmp / "rogue" / "op_wu.pem")}
 
@@ -93,4 +95,19 @@ def test_a_calibration_is_stored_only_when_signed(master):
     stored = call(master["calibrate"], request)
     assert stored.success, stored.message
     replayed = call(master["calibrate"], request)
+    assert not replayed.success and "already used" in replayed.message
+
+
+def test_a_bowl_exchange_is_heard_only_when_signed(master):
+    request = ExchangeBowl.Request(cell="powder", prescription_id="RX-1", operator_id="op_wu",
+                                   request_id="exchange_bowl/1")
+    refused = call(master["exchange"], request)
+    assert not refused.success
+    assert refused.message == "bowl exchange refused: authentication failed: the exchange_bowl is not signed"
+    request.signature = signing.sign(request, master["key"], "op_wu", kind="exchange_bowl")
+    heard = call(master["exchange"], request)  # authenticated; but no bowl waits on this master
+    assert not heard.success and "no bowl waits to be taken off cell 'powder'" in heard.message
+    kept = Ledger(str(master["tmp"] / "state" / "ledger.sqlite")).requests("exchange_bowl")
+    assert [(r["request_id"], r["accepted"]) for r in kept] == [("exchange_bowl/1", 0)]
+    replayed = call(master["exchange"], request)
     assert not replayed.success and "already used" in replayed.message
