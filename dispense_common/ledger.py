@@ -133,10 +133,11 @@ CREATE TABLE IF NOT EXISTS dose_records (
     error_code INTEGER NOT NULL,
     error_text TEXT NOT NULL
 );
-CREATE TABLE IF NOT EXISTS bowls (
+CREATE TABLE IF NOT EXISTS mixing_bowls (
     cell TEXT NOT NULL,
     prescription_id TEXT NOT NULL,
-    ready REAL NOT NULL,
+    began REAL NOT NULL,
+    ready REAL,
     exchanged REAL,
     operator_id TEXT NOT NULL DEFAULT '',
     PRIMARY KEY (cell, prescription_id)
@@ -230,28 +231,42 @@ class Ledger:
 
     # --- mixing bowls ---------------------------------------------------------------------
 
-    def bowl_ready(self, cell: str, prescription_id: str) -> None:
-        """A powder cell's bowl holds a finished prescription and waits to be taken away."""
+    def bowl_begun(self, cell: str, prescription_id: str) -> None:
+        """A prescription's first dose is going to a powder cell: the cell's bowl is now its."""
         with transaction(self._db):
-            self._db.execute("INSERT OR IGNORE INTO bowls (cell, prescription_id, ready) VALUES (?, ?, ?)",
+            self._db.execute("INSERT OR IGNORE INTO mixing_bowls (cell, prescription_id, began) VALUES (?, ?, ?)",
                              (cell, prescription_id, self._clock()))
+
+    def bowl_ready(self, prescription_id: str) -> str | None:
+        """The prescription has ended: its bowl waits to be taken away. Returns the cell it is
+        on, or None if no dose of the prescription went to a cell (no bowl holds any of it)."""
+        with transaction(self._db):
+            self._db.execute("UPDATE mixing_bowls SET ready = ? WHERE prescription_id = ? AND ready IS NULL",
+                             (self._clock(), prescription_id))
+        row = self._db.execute("SELECT cell FROM mixing_bowls WHERE prescription_id = ? AND exchanged IS NULL",
+                               (prescription_id,)).fetchone()
+        return row["cell"] if row else None
 
     def bowl_exchanged(self, cell: str, prescription_id: str, operator_id: str) -> bool:
         """An operator took the bowl away and put a clean one on the lift. False if that bowl
         was not waiting."""
         with transaction(self._db):
             cur = self._db.execute(
-                "UPDATE bowls SET exchanged = ?, operator_id = ? WHERE cell = ? AND prescription_id = ?"
-                " AND exchanged IS NULL", (self._clock(), operator_id, cell, prescription_id))
+                "UPDATE mixing_bowls SET exchanged = ?, operator_id = ? WHERE cell = ? AND prescription_id = ?"
+                " AND ready IS NOT NULL AND exchanged IS NULL", (self._clock(), operator_id, cell, prescription_id))
         return cur.rowcount == 1
 
     def bowls_waiting(self) -> dict[str, str]:
-        """Per powder cell, the prescription whose bowl waits to be taken away."""
-        rows = self._db.execute("SELECT cell, prescription_id FROM bowls WHERE exchanged IS NULL ORDER BY ready")
-        return {r["cell"]: r["prescription_id"] for r in rows}
+        """Per powder cell, the prescription whose bowl waits to be taken away (the oldest, if
+        ever more than one)."""
+        waiting: dict[str, str] = {}
+        for r in self._db.execute("SELECT cell, prescription_id FROM mixing_bowls"
+                                  " WHERE ready IS NOT NULL AND exchanged IS NULL ORDER BY ready"):
+            waiting.setdefault(r["cell"], r["prescription_id"])
+        return waiting
 
     def bowls(self) -> list[dict]:
-        return [dict(r) for r in self._db.execute("SELECT * FROM bowls ORDER BY ready")]
+        return [dict(r) for r in self._db.execute("SELECT * FROM mixing_bowls ORDER BY began")]
 
     # --- prescriptions -------------------------------------------------------------------
 

@@ -11,9 +11,10 @@ sent: the prescription as received, its planned doses, each dispatch, each resul
 A powder cell has one mixing bowl, which the lift brings to each shelf in turn, so granule
 prescriptions take a cell's shelves one at a time, in the order they came: a shelf is not sent
 the next prescription's dose while the bowl still waits for one of the current prescription's.
-Once a granule prescription has ended, its bowl must be taken off the lift and a clean one put
-in its place before the cell's next granule prescription begins: an operator confirms that
-exchange (`exchange_bowl`), which the ledger keeps, so a restart does not forget a full bowl.
+A granule prescription's bowl is its own from its first dose sent to a shelf. Once the
+prescription has ended, the bowl must be taken off the lift and a clean one put in its place
+before the cell's next granule prescription begins: an operator confirms that exchange
+(`exchange_bowl`). The ledger keeps each bowl's use, so a restart does not forget a full bowl.
 
 A pharmacy may have several cells. Each prescription goes whole to one cell: of the online cells
 that hold all of it, the one with the least work queued. A cell taken offline takes no new
@@ -124,8 +125,9 @@ class Dispatcher:
         self._queue_cell = {box.queue: box.cell for box in formulary.containers()}
         # Off only where something outside the cell takes each bowl away on its own.
         self.confirm_bowl_exchange = confirm_bowl_exchange
-        self._full_bowls: dict[str, str] = ledger.bowls_waiting()  # cell -> prescription whose bowl it is
-        self._told_bowl_wait: set[str] = set()  # prescriptions told they wait for a clean bowl
+        self._full_bowls: dict[str, str] = ledger.bowls_waiting() if confirm_bowl_exchange else {}
+        self._bowls_begun: set[str] = set()  # prescriptions whose bowl use this master has written
+        self._told_bowl_wait: set[tuple[str, str]] = set()  # (prescription, cell) told it waits for a bowl
 
     def _after_commit(self, emit: Callable) -> Callable:
         def call(what):
@@ -230,7 +232,7 @@ class Dispatcher:
                                done=sum(d["state"] in ("done", "failed") for d in doses),
                                failed=[_failure(r) for r in self.ledger.records(pid)
                                        if r.outcome != OUTCOME_OK],
-                               cell=owed[0].cell if owed else "",
+                               cell=owed[0].cell if owed else self._cell_of(doses),
                                kind=self.ledger.prescription(pid)["received"].get("kind", ""))
                 self._orders[pid] = order
                 resumed.append(order)
@@ -243,6 +245,10 @@ class Dispatcher:
                 self._move_off(cell)
             self._pump()
             return count
+
+    def _cell_of(self, doses: list[dict]) -> str:
+        """The cell of a prescription that owes nothing any more, from its planned doses."""
+        return self.formulary.container(doses[0]["container"]).cell if doses else ""
 
     # -- cells --------------------------------------------------------------------------
     def cell_load(self, cell: str) -> float | None:
@@ -379,6 +385,10 @@ class Dispatcher:
             elif self.ledger.dose_state(goal.dose_id) != "dispatched":
                 continue  # finished already
             self._in_flight[queue] = goal
+            if goal.kind == "granules" and self.confirm_bowl_exchange \
+                    and goal.prescription_id not in self._bowls_begun:
+                self.ledger.bowl_begun(goal.cell, goal.prescription_id)
+                self._bowls_begun.add(goal.prescription_id)
             self.send_goal(goal)
 
     def on_result(self, goal: Goal, result: DeviceResult) -> DoseRecord:
@@ -537,8 +547,9 @@ class Dispatcher:
             if waiting != prescription_id:
                 raise ValueError(f"the bowl on cell {cell!r} holds {waiting!r}, not {prescription_id!r}: "
                                  "check the label of the bowl taken away")
-            self.ledger.bowl_exchanged(cell, prescription_id, operator_id)
-            del self._full_bowls[cell]
+            if not self.ledger.bowl_exchanged(cell, prescription_id, operator_id):
+                raise ValueError(f"the ledger has no bowl of {prescription_id!r} waiting on cell {cell!r}")
+            self._full_bowls = self.ledger.bowls_waiting()
             self._pump()
             return f"bowl of {prescription_id} taken off cell {cell!r}; a clean bowl is on the lift"
 
@@ -547,24 +558,28 @@ class Dispatcher:
             return dict(self._full_bowls)
 
     def _bowl_full(self, order: _Order) -> str:
-        """A granule order has ended: its bowl waits to be taken away. What to tell the operator."""
-        if order.kind != "granules" or not self.confirm_bowl_exchange or not order.cell:
+        """A granule order has ended: its bowl, if a dose of it went to a cell, waits to be taken
+        away. What to tell the operator ("" if nothing)."""
+        if order.kind != "granules" or not self.confirm_bowl_exchange:
             return ""
-        self.ledger.bowl_ready(order.cell, order.prescription_id)
-        self._full_bowls[order.cell] = order.prescription_id
-        return (f"{BOWL_READY}: take it off the lift of cell {order.cell!r}, put a clean one in its place "
-                f"and confirm (exchange_bowl {order.cell} {order.prescription_id})")
+        cell = self.ledger.bowl_ready(order.prescription_id)
+        if cell is None:
+            return ""  # nothing of it went to a shelf: the bowl on the lift is as it was
+        self._full_bowls.setdefault(cell, order.prescription_id)
+        return (f"{BOWL_READY}: take it off the lift of cell {cell!r}, put a clean one in its place "
+                f"and confirm (exchange_bowl {cell} {order.prescription_id})")
 
     def _tell_bowl_wait(self, goal: Goal) -> None:
-        if goal.prescription_id in self._told_bowl_wait:
+        """Once per prescription and cell: it waits for the bowl on the lift, which `item` names."""
+        if (goal.prescription_id, goal.cell) in self._told_bowl_wait:
             return
-        self._told_bowl_wait.add(goal.prescription_id)
+        self._told_bowl_wait.add((goal.prescription_id, goal.cell))
         order = self._orders[goal.prescription_id]
         waiting = self._full_bowls[goal.cell]
         self.publish_status(StatusUpdate(
             goal.prescription_id, ACCEPTED, "WAITING_FOR_BOWL",
             f"waits for the bowl of {waiting} to be taken off cell {goal.cell!r} and a clean one put "
-            f"on the lift (exchange_bowl {goal.cell} {waiting})", "", order.done, order.total, goal.cell))
+            f"on the lift (exchange_bowl {goal.cell} {waiting})", waiting, order.done, order.total, goal.cell))
 
     def _drop_remaining(self, failed: Goal) -> None:
         """A failed dose stops the rest of its item (same medicine, same container): later

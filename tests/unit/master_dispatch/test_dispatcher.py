@@ -312,3 +312,55 @@ def test_a_weight_the_device_could_not_give_fails_the_dose_on_record(stores):
     assert formulary.stock("shelf_1/slot_1") == stock
     answer_all(cell, d)
     assert cell.statuses[-1].state == FAILED and d.idle()
+
+
+def angelica(pid, *more):
+    return {**GRANULES, "id": pid, "doses": 1,
+            "items": [{"medicine": m, "amount": 0.8, "unit": "g"} for m in ("Chinese Angelica", *more)]}
+
+
+def test_a_prescription_that_failed_before_reaching_a_shelf_does_not_take_the_bowl_being_filled(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(angelica("RX-A", "Dwarf Lilyturf Tuber"))  # both items on shelf_1, one after the other
+    d.submit({**angelica("RX-B"), "items": [{"medicine": "Barbary Wolfberry", "amount": 0.8, "unit": "g"}]})
+    first = cell.sent.pop(0)
+    d.out_of_service("shelf_2", "shelf_2 is out of service: spoon reads +2.5 g")  # RX-B fails unsent
+    d.on_result(first, DeviceResult(errors.OK, measured_g=first.target_g, device="/shelf_1"))
+    failed = [s for s in cell.statuses if s.prescription_id == "RX-B"][-1]
+    assert failed.state == FAILED and "bowl ready" not in failed.reason
+    assert d.bowls_waiting() == {}, "RX-B, of which no bowl holds anything, took RX-A's bowl"
+    assert [g.prescription_id for g in cell.sent] == ["RX-A"], "RX-A's second dose goes on into its own bowl"
+    answer_all(cell, d)
+    assert d.bowls_waiting() == {"powder": "RX-A"}
+
+
+def test_a_bowl_whose_last_dose_was_recorded_just_before_a_restart_still_waits(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(angelica("RX-A"))
+    last = cell.sent.pop(0)
+    # The master stops right after the record is committed, before the prescription's final status.
+    ledger.record(d._record(last, DeviceResult(errors.OK, measured_g=last.target_g, device="/shelf_1")))
+    restarted = FakeCell()
+    d = restarted.dispatcher(formulary, ledger)
+    d.resume()
+    done = restarted.statuses[-1]
+    assert done.state == DONE and done.cell == "powder" and "exchange_bowl powder RX-A" in done.reason
+    d.submit(angelica("RX-B"))
+    assert not restarted.sent
+    waiting = restarted.statuses[-1]
+    assert (waiting.code, waiting.item) == ("WAITING_FOR_BOWL", "RX-A")
+
+
+def test_with_confirmation_off_bowls_left_waiting_in_the_ledger_do_not_stop_the_cell(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    finish_one(cell, cell.dispatcher(formulary, ledger), angelica("RX-A"))
+    plain = FakeCell()
+    d = Dispatcher(formulary, ledger, plain.statuses.append, plain.records.append, plain.sent.append,
+                   confirm_bowl_exchange=False)
+    d.submit(angelica("RX-B"))
+    assert [g.prescription_id for g in plain.sent] == ["RX-B"]
