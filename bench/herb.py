@@ -4,9 +4,15 @@ scored on the true grams that reached each packet (simulation ground truth, not 
 Both start from the same grasp-volume experiment (herb paper §3.1) on the same simulated cell and
 dispense on identically seeded cells. The paper: refinement equation, Fig. 5 loop at +-2 g,
 point-to-point moves. Ours: the adaptive width model (vision covariates, updated every grasp),
-the Fig. 5 decisions at +-0.8 g with futile top-ups skipped, blended moves, settling and pouring
-overlapped with the arm (see claw_cell_node/retrieval.py), the next grasp's image taken on the
-way out of the drawer so the vision computes while the claw places (dispense_tools/sim_claw_cell.py).
+the Fig. 5 decisions at +-0.8 g with futile top-ups skipped, blended moves with the claw servo
+moving during them, settling and pouring overlapped with the arm (see claw_cell_node/retrieval.py),
+the next grasp's image taken on the way out of the drawer so the vision computes while the claw
+places (dispense_tools/sim_claw_cell.py), and the arm waiting above that grasp's point while the pan
+settles. Those last two (the claw servo moving during the moves, the arm waiting above the point)
+took a grasp cycle from about 9.2 to 8.3 simulated s; on dispensing seeds apart from the
+benchmark's (201-212, +-0.8 g) ours took 735 s an order instead of 831 s, at 0.373 g against
+0.366 g average error and 1.92 against 2.02 grasps per packet (decisions differ with the pan
+readings' timing, so the error and grasps moved within the seeds' scatter).
 A threshold sweep gives each side's error-versus-grasps curve; a fit of execution time against
 grasps gives the time budget.
 

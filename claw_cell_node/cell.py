@@ -19,10 +19,12 @@ from vision_node import kinematics as kin
 class Motion:
     """How the host drives the mechanism and picks the grasp point; the speeds and the time
     model are the controller's and the same for everyone. Ours: blended moves (all axes of a
-    segment at once, the climb out of a drawer first), scanning from no lower than the travel
-    height (no climb before crossing), among the five densest ROIs the one farthest from earlier
-    grasps (untouched bed rather than an earlier grasp's crater), and the next grasp's image taken
-    on the way out of the drawer (see `DriverClawCell.place`)."""
+    segment at once, the climb out of a drawer first, the claw servo moving with them; see
+    docs/serial_protocol.md), scanning from no lower than the travel height (no climb before
+    crossing), among the five densest ROIs the one farthest from earlier grasps (untouched bed
+    rather than an earlier grasp's crater), the next grasp's image taken on the way out of the
+    drawer (see `DriverClawCell.place`), and the arm waiting right above that grasp's point while
+    the pan settles (`park_point`)."""
 
     blend: bool = False
     high_scan: bool = False
@@ -38,6 +40,18 @@ TRAVEL_Z = float(min(kin.PLATFORM_MAX_MM[2], max(kin.DRAWER_ROWS_FLOOR_Z) + kin.
 
 PAPER_MOTION = Motion()
 OUR_MOTION = Motion(blend=True, high_scan=True, roi_candidates=5, scan_ahead=True)
+
+def park_point(slot: kin.DrawerSlot, ahead: Scan | None, scan_xyz, travel_z: float) -> list[float]:
+    """Where the arm waits over a drawer while the pan settles: at the travel height above the
+    next grasp's point when its image is already taken, so that the grasp needs no crossing;
+    otherwise at the scan pose, where the camera takes that image."""
+    if ahead is None:
+        return [float(v) for v in scan_xyz]
+    w, l = kin.DRAWER_INNER
+    tip = slot.to_world((min(max(ahead.x, 0.0), w), min(max(ahead.y, 0.0), l), 0.0))
+    x, y, _ = kin.platform_for_tip(tip, kin.GRASP_JOINTS)
+    return [float(x), float(y), float(travel_z)]
+
 
 # locate(drawer, width_mm, platform_xyz, joints, candidates, avoid_xy) -> Scan
 Locate = Callable[[str, float, list, list, int, list], Scan]
@@ -111,8 +125,9 @@ class DriverClawCell:
             xyz[2] = self.travel_z
         return [float(v) for v in xyz], list(kin.SCAN_JOINTS)
 
-    def _go_scan(self, drawer: str, wait: bool = True) -> None:
-        xyz, joints = self._scan_pose(drawer)
+    def _go_scan(self, drawer: str, wait: bool = True, xyz=None) -> None:
+        scan_xyz, joints = self._scan_pose(drawer)
+        xyz = scan_xyz if xyz is None else xyz
         self.groups["arm"].finish()
         self._check_cancel()
         self.groups["arm"].start(lambda: self.driver.move(*xyz, joints=tuple(joints), path=self._path()))
@@ -170,7 +185,10 @@ class DriverClawCell:
         self._check_cancel()
         self.groups["pan"].start(self.driver.weigh)
         if park_over is not None:
-            self._go_scan(park_over, wait=False)
+            ahead = self._ahead[1] if self._ahead is not None and self._ahead[0] == park_over else None
+            xyz = park_point(kin.DrawerSlot(self.slots[park_over]), ahead, self._scan_pose(park_over)[0],
+                                  self.travel_z)
+            self._go_scan(park_over, wait=False, xyz=xyz)
         return float(self.groups["pan"].finish().grams)
 
     def remove(self, grams: float) -> bool:

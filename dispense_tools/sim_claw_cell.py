@@ -9,7 +9,7 @@ simulated time. `table3` runs the §3.1 experiment (widths 40-115 mm, then each 
 import numpy as np
 
 from claw_cell_node import calibration as cal
-from claw_cell_node.cell import PAPER_MOTION, Motion
+from claw_cell_node.cell import PAPER_MOTION, Motion, park_point
 from claw_cell_node.retrieval import Scan
 from dispense_common.errors import FirmwareError
 from sim_hardware.camera import StereoCamera
@@ -113,8 +113,8 @@ class SimClawCell:
             xyz[2] = max(xyz[2], self.fw._travel_z())
         return xyz
 
-    def _go_scan(self, drawer: str, wait: bool = True) -> None:
-        xyz = self._scan_xyz(kin.DrawerSlot(self._slots[drawer]))
+    def _go_scan(self, drawer: str, wait: bool = True, xyz=None) -> None:
+        xyz = self._scan_xyz(kin.DrawerSlot(self._slots[drawer])) if xyz is None else xyz
         j = kin.SCAN_JOINTS
         if self.motion.blend:
             self._start("arm", "MOVE", x=xyz[0], y=xyz[1], z=xyz[2], j1=j[0], j2=j[1], j3=j[2], path="blend")
@@ -175,7 +175,10 @@ class SimClawCell:
         self._finish("pan")
         self._start("pan", "WEIGH")
         if park_over is not None:
-            self._go_scan(park_over, wait=False)
+            slot = kin.DrawerSlot(self._slots[park_over])
+            ahead = self._ahead[1] if self._ahead is not None and self._ahead[0] == park_over else None
+            self._go_scan(park_over, wait=False,
+                          xyz=park_point(slot, ahead, self._scan_xyz(slot), self.fw._travel_z()))
         return float(self._finish("pan")["grams"])
 
     def remove(self, grams: float) -> bool:

@@ -348,8 +348,10 @@ class ClawFirmware:
         top = max(kin.DRAWER_ROWS_FLOOR_Z) + DRAWER_DEPTH_MM + CLEARANCE_MM
         return float(min(kin.PLATFORM_MAX_MM[2], top - kin.claw_tip(*kin.GRASP_JOINTS)[2]))
 
-    def _segment(self, target, joints=None, blend=False):
-        """Move the carriage to `target` (and the joints to `joints`) as one segment."""
+    def _segment(self, target, joints=None, blend=False, claw=None):
+        """Move the carriage to `target` (and the joints to `joints`) as one segment. Blended,
+        the claw opens or closes to `claw` on the way (its servo is independent of the axes);
+        point to point, it moves after the segment."""
         w = self.world
         target = np.asarray(target, float)
         if np.any(target < -1e-6) or np.any(target > np.array(kin.PLATFORM_MAX_MM) + 1e-6):
@@ -360,9 +362,14 @@ class ClawFirmware:
         if joints is not None:
             t_joints = max(trapezoid_time(d, JOINT_SPEED, JOINT_ACCEL) for d in np.asarray(joints) - w.joints)
         if blend:
+            t_claw = abs(claw - w.claw_width) / CLAW_SPEED if claw is not None else 0.0
             total = max(*times.values(), t_joints)
             if total > 0:
-                yield total + SETTLE_S
+                yield max(total + SETTLE_S, t_claw)
+            elif t_claw > 0:
+                yield t_claw
+            if claw is not None:
+                w.claw_width = claw
         else:
             order = ["Z"] if delta[2] > 0 else []
             order += ["X", "Y"] + (["Z"] if delta[2] < 0 else [])
@@ -374,23 +381,26 @@ class ClawFirmware:
         w.platform = target
         if joints is not None:
             w.joints = np.asarray(joints, float)
+        if claw is not None and not blend:
+            yield from self._claw_to(claw)
 
-    def _path(self, target, joints=None, blend=False):
+    def _path(self, target, joints=None, blend=False, claw=None):
         """From wherever the carriage is: up to the travel height if lower, turn the joints,
-        cross, then down to `target`. Blending turns, crosses and descends in one segment; the
-        climb out of a drawer always comes first."""
+        cross, then down to `target`, the claw opening or closing to `claw` on arrival. Blending
+        turns, crosses and descends in one segment, the claw moving meanwhile; the climb out of a
+        drawer always comes first."""
         w = self.world
         target = np.asarray(target, float)
         z_travel = self._travel_z()
         if w.platform[2] < z_travel - 1e-6:
             yield from self._segment((w.platform[0], w.platform[1], z_travel), None, blend)
         if blend:
-            yield from self._segment(target, joints, True)
+            yield from self._segment(target, joints, True, claw)
             return
         if joints is not None:
             yield from self._segment(w.platform, joints)
         yield from self._segment((target[0], target[1], w.platform[2]))
-        yield from self._segment(target)
+        yield from self._segment(target, claw=claw)
 
     def _claw_to(self, width: float):
         t = abs(width - self.world.claw_width) / CLAW_SPEED
@@ -455,8 +465,7 @@ class ClawFirmware:
             handle = slot.handle(open_=not opening)
             hooked = self._tip_platform(handle)
             above = hooked + np.array([0.0, 0.0, HOOK_MM])
-            yield from self._claw_to(CLAW_MIN_W_MM)
-            yield from self._path(above, kin.GRASP_JOINTS, blend)
+            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=CLAW_MIN_W_MM)
             yield from self._segment(hooked)
             if opening and d.jams > 0:
                 d.jams -= 1
@@ -489,14 +498,20 @@ class ClawFirmware:
             contact = float(drawer.surface_at(x, y))
             tip = slot.to_world((x, y, contact))
             above = self._tip_platform(tip + np.array([0.0, 0.0, DRAWER_DEPTH_MM - contact + CLEARANCE_MM]))
-            yield from self._path(above, kin.GRASP_JOINTS, blend)
-            yield from self._claw_to(width)
-            yield from self._segment(self._tip_platform(tip - np.array([0.0, 0.0, drawer.herb.sink_mm])))
+            # Blended, the jaws open as the claw comes down, and are open when the tips meet the bed;
+            # from right above the point (parked there while the pan settled) it comes straight down.
+            overhead = blend and np.allclose(self.world.platform[:2], above[:2], atol=1.0) \
+                and self.world.platform[2] >= above[2] and np.allclose(self.world.joints, kin.GRASP_JOINTS)
+            if not overhead:
+                yield from self._path(above, kin.GRASP_JOINTS, blend, claw=None if blend else width)
+            yield from self._segment(self._tip_platform(tip - np.array([0.0, 0.0, drawer.herb.sink_mm])),
+                                     blend=blend, claw=width if blend else None)
             result = drawer.grasp(x, y, width)
             # In the jaws from here on, so an ESTOP on the way up leaves them in the claw.
             self.world.held = result.portion if len(result.portion) else None
             yield from self._claw_to(CLAW_MIN_W_MM)
-            yield from self._segment(above)
+            # Blended, straight up to the travel height: the next move need not climb first.
+            yield from self._segment(above if not blend else (*above[:2], max(above[2], self._travel_z())))
             if not len(result.portion):
                 raise FirmwareError(errors.GRASP_FAILED)
             return {"held": str(len(result.portion)), "x": _f(result.x, 1), "y": _f(result.y, 1),
@@ -540,7 +555,8 @@ class ClawFirmware:
             self.world.pan = portion if self.world.pan is None else self.world.pan.join(portion)
             self._last_weigh = (self._last_weigh[0], False)
             yield from self._claw_to(CLAW_MAX_W_MM / 2)
-            yield from self._claw_to(CLAW_MIN_W_MM)
+            if not blend:  # blended, the claw closes or opens on the next move
+                yield from self._claw_to(CLAW_MIN_W_MM)
             return {}
         return run()
 
@@ -553,10 +569,9 @@ class ClawFirmware:
         def run():
             scoop = self._tip_platform(np.array(kin.PAN_XYZ) - np.array([0.0, 0.0, PAN_SCOOP_MM]))
             above = self._tip_platform(np.array(kin.PAN_XYZ) + np.array([0.0, 0.0, PAN_DROP_MM]))
-            yield from self._path(above, kin.GRASP_JOINTS, blend)
-            yield from self._wait_pan_free()
             width = float(np.clip(CLAW_MIN_W_MM + 5.0 * grams, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
-            yield from self._claw_to(width)
+            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=width)
+            yield from self._wait_pan_free()
             yield from self._segment(scoop)
             pan = self.world.pan  # read at the scoop: a POUR may have emptied the pan while the arm came
             taken = Portion(pan.herb) if pan is not None else None
@@ -599,7 +614,8 @@ class ClawFirmware:
                                 "herb": held.herb, "t": round(self._t, 3)})
             self.world.held = None
             yield from self._claw_to(CLAW_MAX_W_MM / 2)
-            yield from self._claw_to(CLAW_MIN_W_MM)
+            if not blend:
+                yield from self._claw_to(CLAW_MIN_W_MM)
             return {}
         return run()
 
