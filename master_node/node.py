@@ -384,39 +384,37 @@ class MasterNode(Node):
         self.ledger.add_request(request.request_id or f"unsigned/{uuid.uuid4()}", kind,
                                 request.operator_id, signed_fields, response.success, response.message)
 
-    def _refill(self, request, response):
-        refusal = self._refused("refill", request)
+    def _operator_request(self, kind: str, label: str, request, response, act, refusals=(ValueError,)):
+        """Authenticate an operator request, do it (`act()` returns the answer's message; raising
+        one of `refusals` refuses it), and keep it in the ledger with its answer."""
+        refusal = self._refused(kind, request)
         if refusal:
-            response.success, response.message = False, f"refill refused: {refusal}"
+            response.success, response.message = False, f"{label} refused: {refusal}"
             return response
         try:
+            response.message = act()
+            response.success = True
+        except refusals as exc:
+            response.success, response.message = False, f"{label} refused: {exc}"
+        self._keep(kind, request, response)
+        return response
+
+    def _refill(self, request, response):
+        def refill():
             self.dispatcher.refill(request.container, request.grams, request.lot, request.operator_id,
                                    medicine_code=request.medicine_code or None)
-            items = [i for i in self._inventory_items() if i.container == request.container]
-            response.item = items[0]
-            response.success = True
-            response.message = f"{request.container}: +{request.grams:.1f} g of lot {request.lot}"
-        except (FormularyError, ValueError, KeyError) as exc:
-            response.success = False
-            response.message = f"refill refused: {exc}"
-        self._keep("refill", request, response)
+            response.item = [i for i in self._inventory_items() if i.container == request.container][0]
+            return f"{request.container}: +{request.grams:.1f} g of lot {request.lot}"
+        self._operator_request("refill", "refill", request, response, refill, (FormularyError, ValueError, KeyError))
         self._publish_inventory()
         return response
 
     def _exchange_bowl(self, request, response):
-        refusal = self._refused("exchange_bowl", request)
-        if refusal:
-            response.success, response.message = False, f"bowl exchange refused: {refusal}"
-            return response
-        try:
-            response.message = self.dispatcher.exchange_bowl(request.cell, request.prescription_id,
-                                                             request.operator_id)
-            response.success = True
-            self.get_logger().info(f"{response.message} (by {request.operator_id!r})")
-        except ValueError as exc:
-            response.success, response.message = False, f"bowl exchange refused: {exc}"
-        self._keep("exchange_bowl", request, response)
-        return response
+        def exchange():
+            message = self.dispatcher.exchange_bowl(request.cell, request.prescription_id, request.operator_id)
+            self.get_logger().info(f"{message} (by {request.operator_id!r})")
+            return message
+        return self._operator_request("exchange_bowl", "bowl exchange", request, response, exchange)
 
     def _get_calibration(self, request, response):
         found = self.formulary.lookup(request.herb)
