@@ -10,9 +10,10 @@ the next grasp's image taken on the way out of the drawer so the vision computes
 places (dispense_tools/sim_claw_cell.py), and the arm waiting above that grasp's point while the pan
 settles. Those last two (the claw servo moving during the moves, the arm waiting above the point)
 took a grasp cycle from about 9.2 to 8.3 simulated s; on dispensing seeds apart from the
-benchmark's (201-212, +-0.8 g) ours took 735 s an order instead of 831 s, at 0.373 g against
-0.366 g average error and 1.92 against 2.02 grasps per packet (decisions differ with the pan
-readings' timing, so the error and grasps moved within the seeds' scatter).
+benchmark's (201-212, +-0.8 g) ours took 752 s an order instead of 831 s, at 0.385 g against
+0.366 g average error and 1.90 against 2.02 grasps per packet (decisions differ with the pan
+readings' timing, so the error and grasps moved within the seeds' scatter). A blended move out
+of an open drawer crosses its wall before it comes down; that cost about 18 s of the saving.
 A threshold sweep gives each side's error-versus-grasps curve; a fit of execution time against
 grasps gives the time budget.
 

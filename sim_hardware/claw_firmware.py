@@ -49,6 +49,7 @@ CLAW_SPEED = 80.0  # mm/s of opening: RX-64 on the jaw linkage (assumption)
 DRAWER_PULL_SPEED = 30.0  # mm/s: pulled gently so the herbs do not slide (calibrated with the above)
 HOOK_MM = 25.0  # assumption: depth the claw tips drop behind the drawer handle
 CLEARANCE_MM = 20.0  # assumption: tips above a drawer rim or the pan when travelling
+WALL_MARGIN_MM = 15.0  # assumption: a drawer's wall and the jaws' own half-breadth around its inner outline
 PAN_DROP_MM = 30.0  # assumption: tips above the pan rim when the claw opens
 PAN_SCOOP_MM = 25.0  # assumption: tips dig this far below the pan rim to take herbs back
 TURNTABLE_DEG_PER_PACKET = 360.0 / 8  # assumption: eight packet holders on the turntable
@@ -395,12 +396,29 @@ class ClawFirmware:
         if w.platform[2] < z_travel - 1e-6:
             yield from self._segment((w.platform[0], w.platform[1], z_travel), None, blend)
         if blend:
+            if target[2] < w.platform[2] and self._over_open_drawer(w.platform) \
+                    and not self._over_open_drawer(target):
+                # Out of an open drawer's outline at this height first: coming down on the way,
+                # the tips would meet its wall.
+                yield from self._segment((target[0], target[1], w.platform[2]), joints, True)
+                joints = None
             yield from self._segment(target, joints, True, claw)
             return
         if joints is not None:
             yield from self._segment(w.platform, joints)
         yield from self._segment((target[0], target[1], w.platform[2]))
         yield from self._segment(target, claw=claw)
+
+    def _over_open_drawer(self, platform) -> bool:
+        """The claw tips (in the grasp posture) are over an open drawer, walls included."""
+        tip = np.asarray(platform, float) + kin.claw_tip(*kin.GRASP_JOINTS)
+        for d in self.world.at_slot.values():
+            if d.is_open:
+                lo = kin.DrawerSlot(d.slot).origin() - WALL_MARGIN_MM
+                hi = lo + np.array([*kin.DRAWER_INNER, 0.0]) + 2 * WALL_MARGIN_MM
+                if lo[0] <= tip[0] <= hi[0] and lo[1] <= tip[1] <= hi[1]:
+                    return True
+        return False
 
     def _claw_to(self, width: float):
         t = abs(width - self.world.claw_width) / CLAW_SPEED
@@ -465,7 +483,9 @@ class ClawFirmware:
             handle = slot.handle(open_=not opening)
             hooked = self._tip_platform(handle)
             above = hooked + np.array([0.0, 0.0, HOOK_MM])
-            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=CLAW_MIN_W_MM)
+            if not blend:
+                yield from self._claw_to(CLAW_MIN_W_MM)
+            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=CLAW_MIN_W_MM if blend else None)
             yield from self._segment(hooked)
             if opening and d.jams > 0:
                 d.jams -= 1
@@ -570,8 +590,10 @@ class ClawFirmware:
             scoop = self._tip_platform(np.array(kin.PAN_XYZ) - np.array([0.0, 0.0, PAN_SCOOP_MM]))
             above = self._tip_platform(np.array(kin.PAN_XYZ) + np.array([0.0, 0.0, PAN_DROP_MM]))
             width = float(np.clip(CLAW_MIN_W_MM + 5.0 * grams, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
-            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=width)
+            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=width if blend else None)
             yield from self._wait_pan_free()
+            if not blend:
+                yield from self._claw_to(width)
             yield from self._segment(scoop)
             pan = self.world.pan  # read at the scoop: a POUR may have emptied the pan while the arm came
             taken = Portion(pan.herb) if pan is not None else None

@@ -298,3 +298,36 @@ def test_world_exposes_the_open_drawer_for_the_camera(host):
     slot, drawer = host.fw.world.open_scene()
     assert slot.index == 4 and drawer.herb.key == "dried_rehmannia_root"
     np.testing.assert_allclose(host.fw.world.joints, kin.GRASP_JOINTS)
+
+
+def test_a_blended_move_out_of_an_open_drawer_comes_down_only_once_clear_of_it(host):
+    """The arm waits above the next grasp's point while the pan settles (claw_cell_node.cell.
+    park_point); a REMOVE from there must not come down towards the pan while the tips are still
+    over the drawer, or they would meet its front wall."""
+    from claw_cell_node.cell import TRAVEL_Z, park_point
+    from claw_cell_node.retrieval import Scan
+    slot = kin.DrawerSlot(3)  # top row: its rim is the highest
+    lo = slot.origin()[:2]
+    hi = lo + np.array(kin.DRAWER_INNER)
+
+    def over_drawer(platform):
+        tip = np.asarray(platform, float)[:2] + kin.claw_tip(*kin.GRASP_JOINTS)[:2]
+        return bool(np.all(lo <= tip) and np.all(tip <= hi))
+    segments = []
+    segment = host.fw._segment
+
+    def recorded(target, *args, **kwargs):
+        start = host.fw.world.platform.copy()
+        segments.append((start, np.asarray(target, float), over_drawer(start), over_drawer(target)))
+        return segment(target, *args, **kwargs)
+    host.fw._segment = recorded
+    host.run("OPEN", drawer="d3", path="blend")
+    host.run("GRASP", drawer="d3", x=70, y=85, width=60, path="blend")
+    host.run("PLACE", path="blend")
+    park = park_point(slot, Scan(70.0, 85.0, 0.5, 25.0), [0.0, 0.0, TRAVEL_Z], TRAVEL_Z)
+    host.run("MOVE", x=park[0], y=park[1], z=park[2], path="blend")
+    del segments[:]
+    host.run("REMOVE", grams=1.0, path="blend")
+    leaving = [(a, b) for a, b, over_a, over_b in segments if over_a and not over_b]
+    assert leaving and all(b[2] >= a[2] - 1e-6 for a, b in leaving), "came down while over the drawer"
+    assert segments[-2][1][2] < TRAVEL_Z, "the scoop goes down into the pan after all"
