@@ -252,13 +252,15 @@ class Dispatcher:
 
     # -- cells --------------------------------------------------------------------------
     def cell_load(self, cell: str) -> float | None:
-        """Doses a cell still owes, or None while it is offline. A cell with a device out of
-        service ranks behind every healthy one, so it gets work only no other cell can take."""
+        """Doses a cell still owes, or None while it is offline. A full bowl waiting to be taken
+        away counts as one dose more, so an idle cell with a clean bowl goes first. A cell with a
+        device out of service ranks behind every healthy one, so it gets work only no other cell
+        can take."""
         if cell in self._offline_cells:
             return None
         owed = sum(1 for g in self._owed() if g.cell == cell)
         broken = sum(1 for q in self._out_of_service if self._queue_cell.get(q) == cell)
-        return owed + 1e6 * broken
+        return owed + (cell in self._full_bowls) + 1e6 * broken
 
     def cells(self) -> list[str]:
         return sorted(set(self._queue_cell.values()))

@@ -299,3 +299,17 @@ def test_a_prescription_rejected_while_no_cell_could_take_it_is_taken_when_sent_
     pharmacy.answer()
     assert pharmacy.final("RX-9").state == DONE
     assert [r["reason"] for r in pharmacy.ledger.rejections("RX-9")] == [refused.reason]
+
+
+def test_a_new_prescription_goes_to_the_cell_with_a_clean_bowl_before_one_whose_bowl_waits(tmp_path):
+    p = Pharmacy(tmp_path)
+    try:
+        p.d.submit(granules("RX-1"))
+        for goal in list(p.sent):  # RX-1 done on cell powder; nobody has taken its bowl yet
+            p.sent.remove(goal)
+            p.d.on_result(goal, DeviceResult(errors.OK, measured_g=goal.target_g, device=f"/{goal.queue}"))
+        assert p.d.bowls_waiting() == {"powder": "RX-1"}
+        p.d.submit(granules("RX-2"))
+        assert p.final("RX-2").cell == "powder_b" and {g.prescription_id for g in p.sent} == {"RX-2"}
+    finally:
+        p.close()
