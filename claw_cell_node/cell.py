@@ -187,7 +187,7 @@ class DriverClawCell:
         if park_over is not None:
             ahead = self._ahead[1] if self._ahead is not None and self._ahead[0] == park_over else None
             xyz = park_point(kin.DrawerSlot(self.slots[park_over]), ahead, self._scan_pose(park_over)[0],
-                                  self.travel_z)
+                             self.travel_z)
             self._go_scan(park_over, wait=False, xyz=xyz)
         return float(self.groups["pan"].finish().grams)
 

@@ -352,7 +352,7 @@ class ClawFirmware:
     def _segment(self, target, joints=None, blend=False, claw=None):
         """Move the carriage to `target` (and the joints to `joints`) as one segment. Blended,
         the claw opens or closes to `claw` on the way (its servo is independent of the axes);
-        point to point, it moves after the segment."""
+        point to point the caller moves the claw before or after, as the paper's sequence does."""
         w = self.world
         target = np.asarray(target, float)
         if np.any(target < -1e-6) or np.any(target > np.array(kin.PLATFORM_MAX_MM) + 1e-6):
@@ -382,14 +382,11 @@ class ClawFirmware:
         w.platform = target
         if joints is not None:
             w.joints = np.asarray(joints, float)
-        if claw is not None and not blend:
-            yield from self._claw_to(claw)
 
     def _path(self, target, joints=None, blend=False, claw=None):
         """From wherever the carriage is: up to the travel height if lower, turn the joints,
-        cross, then down to `target`, the claw opening or closing to `claw` on arrival. Blending
-        turns, crosses and descends in one segment, the claw moving meanwhile; the climb out of a
-        drawer always comes first."""
+        cross, then down to `target`. Blending turns, crosses and descends in one segment, the
+        claw moving to `claw` meanwhile; the climb out of a drawer always comes first."""
         w = self.world
         target = np.asarray(target, float)
         z_travel = self._travel_z()
@@ -407,7 +404,7 @@ class ClawFirmware:
         if joints is not None:
             yield from self._segment(w.platform, joints)
         yield from self._segment((target[0], target[1], w.platform[2]))
-        yield from self._segment(target, claw=claw)
+        yield from self._segment(target)
 
     def _over_open_drawer(self, platform) -> bool:
         """The claw tips (in the grasp posture) are over an open drawer, walls included."""
@@ -485,7 +482,7 @@ class ClawFirmware:
             above = hooked + np.array([0.0, 0.0, HOOK_MM])
             if not blend:
                 yield from self._claw_to(CLAW_MIN_W_MM)
-            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=CLAW_MIN_W_MM if blend else None)
+            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=CLAW_MIN_W_MM)
             yield from self._segment(hooked)
             if opening and d.jams > 0:
                 d.jams -= 1
@@ -523,9 +520,11 @@ class ClawFirmware:
             overhead = blend and np.allclose(self.world.platform[:2], above[:2], atol=1.0) \
                 and self.world.platform[2] >= above[2] and np.allclose(self.world.joints, kin.GRASP_JOINTS)
             if not overhead:
-                yield from self._path(above, kin.GRASP_JOINTS, blend, claw=None if blend else width)
+                yield from self._path(above, kin.GRASP_JOINTS, blend)
+            if not blend:
+                yield from self._claw_to(width)
             yield from self._segment(self._tip_platform(tip - np.array([0.0, 0.0, drawer.herb.sink_mm])),
-                                     blend=blend, claw=width if blend else None)
+                                     blend=blend, claw=width)
             result = drawer.grasp(x, y, width)
             # In the jaws from here on, so an ESTOP on the way up leaves them in the claw.
             self.world.held = result.portion if len(result.portion) else None
@@ -590,7 +589,7 @@ class ClawFirmware:
             scoop = self._tip_platform(np.array(kin.PAN_XYZ) - np.array([0.0, 0.0, PAN_SCOOP_MM]))
             above = self._tip_platform(np.array(kin.PAN_XYZ) + np.array([0.0, 0.0, PAN_DROP_MM]))
             width = float(np.clip(CLAW_MIN_W_MM + 5.0 * grams, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
-            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=width if blend else None)
+            yield from self._path(above, kin.GRASP_JOINTS, blend, claw=width)
             yield from self._wait_pan_free()
             if not blend:
                 yield from self._claw_to(width)
