@@ -3,12 +3,15 @@
 Shelves ask for the bowl when their spoon is full; the lift serves them in the order they ask,
 which is the order their weighing finished (powder paper §2.2.3: "on the basis of the
 completion of the weighing procedure at different shelves"). After arriving it holds until
-the shelf says it has poured, or until hold_timeout_s passes. One bowl per prescription.
+the shelf says it has poured, or until hold_timeout_s passes and the shelf's platform is seen
+retracted: a shelf that went quiet with its platform out over the bowl keeps the lift, since
+driving on would run the bowl into the platform. One bowl per prescription.
 """
 import dataclasses
 import threading
 import time
 from collections import deque
+from typing import Callable
 
 
 @dataclasses.dataclass
@@ -25,7 +28,11 @@ class Bowl:
 
 
 class LiftSchedule:
-    def __init__(self, hold_timeout_s: float = 120.0, clock=time.monotonic):
+    """platform_in(shelf) says whether that shelf's platform is known to be retracted."""
+
+    def __init__(self, platform_in: Callable[[int], bool], hold_timeout_s: float = 120.0,
+                 clock=time.monotonic):
+        self.platform_in = platform_in
         self.hold_timeout_s = hold_timeout_s
         self.clock = clock
         self._cv = threading.Condition()
@@ -35,10 +42,14 @@ class LiftSchedule:
         self.bowl: Bowl | None = None
         self._bowls = 0
 
-    def wait_turn(self, shelf: int, prescription_id: str, cancelled=lambda: False) -> int:
+    def wait_turn(self, shelf: int, prescription_id: str, cancelled=lambda: False,
+                  blocked: Callable[[int], None] = lambda holder: None) -> int:
         """Block until the lift is free and this request is first in line; returns the number of
-        requests that were ahead of it. Raises TimeoutError never; returns -1 when cancelled."""
+        requests that were ahead of it. Raises TimeoutError never; returns -1 when cancelled.
+        blocked(holder) is called once if a hold past its time keeps the lift because the
+        holder's platform is not seen retracted."""
         ticket = object()
+        told = False
         with self._cv:
             ahead = len(self._waiting) + (self._held_by is not None)
             self._waiting.append(ticket)
@@ -47,8 +58,13 @@ class LiftSchedule:
                     self._waiting.remove(ticket)
                     self._cv.notify_all()
                     return -1
-                if self._held_by is not None and self.clock() - self._held_since > self.hold_timeout_s:
-                    self._held_by = None  # the shelf never released: do not block the others
+                holder = self._held_by
+                if holder is not None and self.clock() - self._held_since > self.hold_timeout_s:
+                    if self.platform_in(holder):
+                        self._held_by = None  # the shelf never released: do not block the others
+                    elif not told:
+                        told = True
+                        blocked(holder)
                 self._cv.wait(0.05)
             self._waiting.popleft()
             self._held_by = shelf

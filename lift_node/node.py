@@ -2,7 +2,9 @@
 
 Action bring_bowl_to_shelf (goals served in arrival order; the lift holds at the shelf until
 release_bowl), service release_bowl, latched topic bowl (what has been poured so far), axis
-telemetry, status and diagnostics. Scheduling is lift_node.bowl (ROS-free).
+telemetry, status and diagnostics. Scheduling is lift_node.bowl (ROS-free). The shelves' own
+axis telemetry (<shelves_namespace>/shelf_N/axis) tells it whether a shelf that keeps the lift
+past its hold has its platform in: only then does the lift leave it.
 """
 import threading
 
@@ -32,8 +34,13 @@ class LiftNode(DeviceNode):
         self._declare("shelves", 2, "number of shelves the lift serves")
         self._declare("profile", "scurve", "lift motion profile: scurve or trapezoid")
         self._declare("telemetry_hz", 5.0, "axis telemetry to the host while it moves, Hz")
-        self._declare("hold_timeout_s", 120.0, "longest hold at a shelf without release, wall seconds")
-        self.schedule = LiftSchedule(self.param("hold_timeout_s"))
+        self._declare("hold_timeout_s", 120.0, "longest hold at a shelf without release, wall seconds; "
+                      "after it the lift leaves a shelf whose platform is seen retracted")
+        self._declare("shelves_namespace", "", "namespace of the shelves' nodes (shelf_N beneath it); "
+                      "empty: the one the lift's own namespace is in")
+        self.schedule = LiftSchedule(self._platform_in, self.param("hold_timeout_s"))
+        self._platforms: dict[int, AxisState] = {}  # shelf -> its platform's latest telemetry
+        self._kept_by: int | None = None  # a shelf past its hold whose platform is not seen in
         self._motion = threading.Lock()
         self._position_mm = 0.0
         group = ReentrantCallbackGroup()
@@ -42,6 +49,11 @@ class LiftNode(DeviceNode):
         self.create_service(ReleaseBowl, "release_bowl", self._on_release, callback_group=group)
         self._group = group
         self._server = None
+        shelves = self.param("shelves_namespace") or self.get_namespace().rsplit("/", 1)[0]
+        self._shelf_topics = {n: f"{shelves.rstrip('/')}/shelf_{n}/axis" for n in range(1, self.param("shelves") + 1)}
+        for shelf, topic in self._shelf_topics.items():
+            self.create_subscription(AxisState, topic, lambda msg, shelf=shelf: self._on_shelf_axis(shelf, msg),
+                                     TELEMETRY)
 
     def make_driver(self, backend):
         return LiftDriver(backend)
@@ -71,6 +83,41 @@ class LiftNode(DeviceNode):
         msg.header.stamp = self.get_clock().now().to_msg()
         self._axis_pub.publish(msg)
 
+    def _on_shelf_axis(self, shelf: int, msg: AxisState):
+        if msg.axis == "platform":
+            self._platforms[shelf] = msg
+
+    def _platform_in(self, shelf: int) -> bool:
+        """The shelf's platform is at rest on its retracted switch (the switch at 0 mm, not the
+        extended one at the end of the stroke), as the shelf last reported, with its position
+        known. A shelf that never reported is not known to be clear."""
+        msg = self._platforms.get(shelf)
+        return msg is not None and msg.homed and not msg.moving and msg.limit_active and msg.position_mm < 50.0
+
+    def _kept(self, holder: int):
+        """Called by the schedule, with its lock held, when a hold past its time keeps the lift."""
+        with self._state_lock:
+            if self._kept_by == holder:
+                return
+            self._kept_by = holder
+        last = self._platforms.get(holder)
+        seen = "nothing heard" if last is None else (
+            f"last seen at {last.position_mm:.1f} mm, {'moving' if last.moving else 'at rest'}"
+            f"{'' if last.homed else ', position not known'}")
+        self.raise_fault(errors.TIMEOUT, (
+            f"shelf {holder} has kept the lift over {self.param('hold_timeout_s'):.0f} s without releasing "
+            f"it, and its platform is not seen retracted ({self._shelf_topics[holder]}: {seen}): the lift "
+            f"stays, so as not to drive the bowl into it. Retract the platform (restart or home shelf "
+            f"{holder}), or, once it is clear, free the lift: ros2 service call {self.get_namespace()}"
+            f"/release_bowl dispense_msgs/srv/ReleaseBowl \"{{shelf: {holder}}}\""))
+
+    def _unkept(self):
+        with self._state_lock:
+            if self._kept_by is None or self.schedule.held_by == self._kept_by:
+                return
+            holder, self._kept_by = self._kept_by, None
+        self.clear_fault(f"shelf {holder} no longer keeps the lift")
+
     def diagnostic_values(self):
         held = self.schedule.held_by
         return {"held by shelf": str(held) if held is not None else "none",
@@ -89,7 +136,9 @@ class LiftNode(DeviceNode):
 
     def _bring(self, goal_handle, cancel) -> Result:
         goal = goal_handle.request
-        ahead = self.schedule.wait_turn(goal.shelf, goal.prescription_id, cancelled=cancel.is_set)
+        ahead = self.schedule.wait_turn(goal.shelf, goal.prescription_id, cancelled=cancel.is_set,
+                                        blocked=self._kept)
+        self._unkept()
         if ahead < 0:
             return Result(error_code=Result.CANCELLED, error_msg="cancelled while waiting")
         goal_handle.publish_feedback(BringBowlToShelf.Feedback(
@@ -134,6 +183,7 @@ class LiftNode(DeviceNode):
         response.success = self.schedule.release(request.shelf, request.dose_id, request.medicine,
                                                  request.grams)
         response.message = "released" if response.success else f"the lift is not held by shelf {request.shelf}"
+        self._unkept()
         self._publish_bowl()
         return response
 

@@ -10,13 +10,14 @@ from tests.ros_graph import fresh_domain_id
 
 
 @contextlib.contextmanager
-def sim_lift():
-    """Yields (lift node, its context)."""
+def sim_lift(**parameters):
+    """Yields (lift node, its context); parameters override the lift's own."""
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=fresh_domain_id())
     node = LiftNode(context=context, namespace="/lift", parameter_overrides=[
         Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
-        Parameter("sim_device", value="lift"), Parameter("autostart", value=False)])
+        Parameter("sim_device", value="lift"), Parameter("autostart", value=False)]
+        + [Parameter(name, value=value) for name, value in parameters.items()])
     try:
         yield node, context
     finally:

@@ -1,6 +1,7 @@
 """The lift's schedule (lift_node.bowl.LiftSchedule), on a clock the test moves: shelves served
 in the order they ask, one bowl per prescription, a hold that runs from the lift's arrival, and
-a release only from the shelf that holds the lift."""
+a release only from the shelf that holds the lift, and a lapsed hold that leaves a shelf only once
+its platform is seen in."""
 import threading
 
 from lift_node.bowl import LiftSchedule
@@ -20,9 +21,13 @@ def waiting(schedule: LiftSchedule, shelf: int, prescription_id: str) -> threadi
     return thread
 
 
+def platforms_in(shelf: int) -> bool:
+    return True
+
+
 def test_the_hold_runs_from_the_arrival_not_from_the_turn():
     clock = Clock()
-    schedule = LiftSchedule(hold_timeout_s=120.0, clock=clock)
+    schedule = LiftSchedule(platforms_in, hold_timeout_s=120.0, clock=clock)
     assert schedule.wait_turn(1, "RX-1") == 0
     clock.now = 100.0  # a long way to shelf 1
     schedule.arrived(1)
@@ -38,7 +43,7 @@ def test_the_hold_runs_from_the_arrival_not_from_the_turn():
 
 def test_a_hold_never_released_lapses_and_its_late_release_is_refused():
     clock = Clock()
-    schedule = LiftSchedule(hold_timeout_s=120.0, clock=clock)
+    schedule = LiftSchedule(platforms_in, hold_timeout_s=120.0, clock=clock)
     schedule.wait_turn(1, "RX-1")
     schedule.arrived(1)
     other = waiting(schedule, 2, "RX-1")
@@ -47,3 +52,23 @@ def test_a_hold_never_released_lapses_and_its_late_release_is_refused():
     assert not other.is_alive() and schedule.held_by == 2
     assert not schedule.release(1, "RX-1/0/0/0", "Chinese Angelica", 3.0)  # the shelf hears it (sequence)
     assert schedule.bowl.dose_ids == []
+
+
+def test_a_lapsed_hold_keeps_the_lift_while_the_holders_platform_is_out():
+    clock = Clock()
+    platform_in = {1: False}
+    schedule = LiftSchedule(platform_in.get, hold_timeout_s=120.0, clock=clock)
+    schedule.wait_turn(1, "RX-1")
+    schedule.arrived(1)
+    kept = []
+    other = threading.Thread(target=schedule.wait_turn, args=(2, "RX-1"),
+                             kwargs={"blocked": kept.append}, daemon=True)
+    other.start()
+    clock.now = 500.0  # shelf 1 went quiet with its platform out over the bowl
+    other.join(0.5)
+    assert other.is_alive() and schedule.held_by == 1
+    assert kept == [1]  # told once, not at every look
+    platform_in[1] = True  # homed again: the platform is back on its retracted switch
+    other.join(2.0)
+    assert not other.is_alive() and schedule.held_by == 2
+    assert kept == [1]
