@@ -80,10 +80,16 @@ def _full_name(namespace: str, name: str) -> str:
     return f"{namespace.rstrip('/')}/{name}"
 
 
+def outcome_path(target: pathlib.Path) -> pathlib.Path:
+    return target.with_name(target.stem + ".outcome.json")
+
+
 def _free_name(folder: pathlib.Path, name: str) -> pathlib.Path:
-    """folder/name, or folder/stem-N.json when a file of that name was handled before."""
+    """folder/name, or folder/stem-N.json when a file of that name was handled before. Its
+    outcome's name must be free too: x.json's outcome is x.outcome.json, which may be the name
+    of an order filed before it."""
     target, n = folder / name, 0
-    while target.exists():
+    while target.exists() or outcome_path(target).exists():
         n += 1
         target = folder / f"{pathlib.Path(name).stem}-{n}{pathlib.Path(name).suffix}"
     return target
@@ -187,7 +193,7 @@ class HisIntake(Node):
         target = _free_name(self._inbox / folder, path.name)
         try:
             path.replace(target)
-            target.with_name(target.stem + ".outcome.json").write_text(
+            outcome_path(target).write_text(
                 json.dumps(outcome, ensure_ascii=False, indent=2) + "\n", encoding="utf-8")
         except OSError as e:
             self.get_logger().error(f"{path.name}: cannot move it to {folder}/: {e.strerror}; it stays in "
