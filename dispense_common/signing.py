@@ -54,8 +54,8 @@ _CALIBRATION = {"herb": str, "method": str, "coefficients": [float], "r_squared"
                 "samples": int, "widths_mm": [float], "grams": [float], "params_json": str}
 
 # The signed fields of each kind, as in dispense_msgs (Prescription, Refill.srv,
-# SetClawCalibration.srv, ExchangeBowl.srv); "override" is a pharmacist's override of one rule for one
-# prescription ("RULE_ID:pharmacist:reason" in Prescription.overrides).
+# SetClawCalibration.srv, ExchangeBowl.srv). A pharmacist's override of a rule travels inside the
+# prescription ("RULE_ID:pharmacist:reason" in Prescription.overrides), signed with it.
 SCHEMAS: dict[str, dict] = {
     "prescription": {"id": str, "prescriber": str, "source": str, "patient": str,
                      "formula": str, "kind": str, "items": [_ITEM], "doses": int,
@@ -64,11 +64,10 @@ SCHEMAS: dict[str, dict] = {
                "operator_id": str, "request_id": str},
     "calibrate": {"calibration": _CALIBRATION, "operator_id": str, "request_id": str},
     "exchange_bowl": {"cell": str, "prescription_id": str, "operator_id": str, "request_id": str},
-    "override": {"prescription_id": str, "rule": str, "pharmacist": str, "reason": str},
 }
 # Which field names the signer of each kind.
 SIGNER_FIELD = {"prescription": "signer", "refill": "operator_id", "calibrate": "operator_id",
-                "exchange_bowl": "operator_id", "override": "pharmacist"}
+                "exchange_bowl": "operator_id"}
 
 
 class AuthError(Exception):
@@ -172,16 +171,15 @@ def signed(fields: Mapping, private_key: Ed25519PrivateKey, signer_id: str,
     return out
 
 
-# What makes a signed message single-use: a prescription's id, an operator request's
-# request_id, an override's prescription and rule.
-NONCE_FIELDS = {"prescription": ("id",), "refill": ("request_id",), "calibrate": ("request_id",),
-                "exchange_bowl": ("request_id",), "override": ("prescription_id", "rule")}
+# What makes a signed message single-use: a prescription's id, an operator request's request_id.
+NONCE_FIELD = {"prescription": "id", "refill": "request_id", "calibrate": "request_id",
+               "exchange_bowl": "request_id"}
 
 
 def nonce(fields: Any, kind: str = "prescription") -> str:
-    """The nonce of the fields ("" if a part of it is missing)."""
-    values = [_get(fields, name) for name in NONCE_FIELDS[kind]]
-    return "/".join(values) if all(isinstance(v, str) and v for v in values) else ""
+    """The nonce of the fields ("" if it is missing)."""
+    value = _get(fields, NONCE_FIELD[kind])
+    return value if isinstance(value, str) else ""
 
 
 class Verifier:
@@ -232,7 +230,7 @@ class Verifier:
             raise AuthError(BAD_SIGNATURE, f"the signature of {signer!r} does not match the "
                             f"{kind}: forged, or altered after signing") from None
         used = nonce(fields, kind)
-        what = " and ".join(NONCE_FIELDS[kind])
+        what = NONCE_FIELD[kind]
         if not used:
             raise AuthError(NO_NONCE, f"the {kind} has no {what}, so it could be replayed")
         if self.seen is not None and self.seen(used):

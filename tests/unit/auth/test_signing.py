@@ -191,8 +191,8 @@ def test_operator_requests(key):
         "refill": {"container": "drawer_3", "medicine_code": "GOUQIZI", "grams": 500.0,
                    "lot": "L-7", "operator_id": "op_wu", "request_id": "refill/1"},
         "calibrate": {"calibration": calibration, "operator_id": "op_wu", "request_id": "cal/1"},
-        "override": {"prescription_id": "RX-9", "rule": "18FAN-LICORICE",
-                     "pharmacist": "op_wu", "reason": "classical formula"},
+        "exchange_bowl": {"cell": "powder", "prescription_id": "RX-9", "operator_id": "op_wu",
+                          "request_id": "bowl/1"},
     }
     used_signatures = set()
     verifier = Verifier({"op_wu": key.public_key()}, seen=used_signatures.__contains__)
