@@ -1,8 +1,13 @@
 """A lift node in the test's process, on its own context and domain, over the simulated lift
-controller in process, not started (autostart off): the test walks its lifecycle."""
+controller in process, not started (autostart off): the test walks its lifecycle, or has it
+spun and active beside a node of its own."""
 import contextlib
+import threading
 
 import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from lift_node.node import LiftNode
@@ -23,3 +28,23 @@ def sim_lift(**parameters):
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+@contextlib.contextmanager
+def active_lift(**parameters):
+    """Yields (lift node, a node for the test's own endpoints), both spun, the lift active."""
+    with sim_lift(**parameters) as (lift, context):
+        peer = Node("lift_test_peer", context=context)
+        executor = MultiThreadedExecutor(num_threads=8, context=context)
+        executor.add_node(lift)
+        executor.add_node(peer)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        try:
+            assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            yield lift, peer
+        finally:
+            executor.shutdown()
+            peer.destroy_node()
+            spinner.join(timeout=5)

@@ -3,18 +3,15 @@ it is deactivated (they were left running, blind to the stop, and one then held 
 good), and a goal that arrives while a node is stopping; a node shut down from active serves no
 more. One lift node and a client node in this process, on a simulated controller in process,
 on a domain of their own."""
-import threading
 import time
 
 import pytest
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.node import Node
 
 from dispense_msgs.action import BringBowlToShelf
-from tests.graph.faults.sim_lift import sim_lift
+from tests.graph.faults.sim_lift import active_lift
 from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(90)
@@ -23,23 +20,10 @@ Result = BringBowlToShelf.Result
 
 @pytest.fixture
 def graph():
-    with sim_lift() as (lift, context):
-        client = Node("stopping_test", context=context)
-        executor = MultiThreadedExecutor(num_threads=8, context=context)
-        executor.add_node(lift)
-        executor.add_node(client)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
-        try:
-            assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
-            assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
-            action = ActionClient(client, BringBowlToShelf, "/lift/bring_bowl_to_shelf")
-            assert action.wait_for_server(timeout_sec=20.0)
-            yield lift, action
-        finally:
-            executor.shutdown()
-            client.destroy_node()
-            spinner.join(timeout=5)
+    with active_lift() as (lift, client):
+        action = ActionClient(client, BringBowlToShelf, "/lift/bring_bowl_to_shelf")
+        assert action.wait_for_server(timeout_sec=20.0)
+        yield lift, action
 
 
 def send(action, shelf, dose_id):

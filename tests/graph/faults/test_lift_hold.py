@@ -8,14 +8,11 @@ import time
 import types
 
 import pytest
-from rclpy.executors import MultiThreadedExecutor
-from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.node import Node
 
 from dispense_common import errors
 from dispense_msgs.msg import AxisState, DeviceStatus
 from dispense_tools.device_node import TELEMETRY
-from tests.graph.faults.sim_lift import sim_lift
+from tests.graph.faults.sim_lift import active_lift
 from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(90)
@@ -33,42 +30,29 @@ def platform(position_mm: float, moving: bool = False, homed: bool = True) -> Ax
 
 
 def test_the_lift_stays_at_a_shelf_whose_platform_is_not_seen_in():
-    with sim_lift(hold_timeout_s=HOLD_S) as (lift, context):
-        shelf = Node("shelf_1_stand_in", context=context)
+    with active_lift(hold_timeout_s=HOLD_S) as (lift, shelf):
         axis = shelf.create_publisher(AxisState, "/shelf_1/axis", TELEMETRY)
-        executor = MultiThreadedExecutor(num_threads=8, context=context)
-        executor.add_node(lift)
-        executor.add_node(shelf)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
-        try:
-            assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
-            assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
-            assert lift._bring(bowl_request(1), threading.Event()).error_code == errors.OK
-            results = []
-            second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
-                                      daemon=True)
-            second.start()
+        assert lift._bring(bowl_request(1), threading.Event()).error_code == errors.OK
+        results = []
+        second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
+                                  daemon=True)
+        second.start()
 
-            # Shelf 1 says nothing: not known to be clear.
-            assert wait_until(lambda: lift.state == DeviceStatus.FAULT, 10.0)
-            assert "shelf 1" in lift.last_error and "nothing heard" in lift.last_error
-            assert "release_bowl" in lift.last_error  # how to free it by hand
+        # Shelf 1 says nothing: not known to be clear.
+        assert wait_until(lambda: lift.state == DeviceStatus.FAULT, 10.0)
+        assert "shelf 1" in lift.last_error and "nothing heard" in lift.last_error
+        assert "release_bowl" in lift.last_error  # how to free it by hand
 
-            # Out over the bowl, then on its way back in: the lift still stays.
-            for msg in (platform(100.0), platform(40.0, moving=True), platform(0.0, homed=False)):
-                axis.publish(msg)
-                time.sleep(4 * HOLD_S)
-                assert second.is_alive() and lift.schedule.held_by == 1
-            assert lift.state == DeviceStatus.FAULT
+        # Out over the bowl, then on its way back in: the lift still stays.
+        for msg in (platform(100.0), platform(40.0, moving=True), platform(0.0, homed=False)):
+            axis.publish(msg)
+            time.sleep(4 * HOLD_S)
+            assert second.is_alive() and lift.schedule.held_by == 1
+        assert lift.state == DeviceStatus.FAULT
 
-            axis.publish(platform(0.0))  # homed, at rest on the retracted switch
-            second.join(30.0)
-            assert not second.is_alive() and results[0].error_code == errors.OK, results
-            assert lift.schedule.held_by == 2
-            assert lift.state != DeviceStatus.FAULT and lift.last_error == ""
-            lift.trigger_deactivate()
-        finally:
-            executor.shutdown()
-            shelf.destroy_node()
-            spinner.join(timeout=5)
+        axis.publish(platform(0.0))  # homed, at rest on the retracted switch
+        second.join(30.0)
+        assert not second.is_alive() and results[0].error_code == errors.OK, results
+        assert lift.schedule.held_by == 2
+        assert lift.state != DeviceStatus.FAULT and lift.last_error == ""
+        lift.trigger_deactivate()
