@@ -250,8 +250,13 @@ def main(argv: list[str] | None = None) -> int:
 
     stopping = []
     # SIGHUP too: closing the terminal of `make sim` must not leave the nodes (own sessions)
-    # running with their serial ports open.
-    for sig in (signal.SIGTERM, signal.SIGHUP):
+    # running with their serial ports open. Ctrl-C only asks to stop as well: raised as
+    # KeyboardInterrupt, a second one pressed at once would cut the stop short on its way in and
+    # leave every node running. (A background job keeps its SIGINT ignored.)
+    stop_signals = [signal.SIGTERM, signal.SIGHUP]
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        stop_signals.append(signal.SIGINT)
+    for sig in stop_signals:
         signal.signal(sig, lambda *_: stopping.append(True))
     try:
         launcher.start()
@@ -268,8 +273,6 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.2)
         else:
             return_code = 0
-    except KeyboardInterrupt:
-        return_code = 0
     except LaunchError as exc:
         print(f"launcher: {exc}", file=sys.stderr)
         return_code = 1

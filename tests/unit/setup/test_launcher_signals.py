@@ -1,6 +1,6 @@
 """The launcher's own process (dispense_tools.launcher main) on a stand-in cell (no ROS): the
-signals that end a terminal session or a service stop the cell's processes before it exits,
-so no node is left running with its serial port open."""
+signals that end a terminal session or a service, and Ctrl-C however often it is pressed, stop
+the cell's processes before it exits, so no node is left running with its serial port open."""
 import contextlib
 import os
 import signal
@@ -23,8 +23,9 @@ while True:
 """
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
-def test_a_stop_signal_stops_every_process_of_the_cell(tmp_path, sig):
+@pytest.mark.parametrize("sigs", [[signal.SIGTERM], [signal.SIGHUP], [signal.SIGINT], [signal.SIGINT] * 2],
+                         ids=["SIGTERM", "SIGHUP", "Ctrl-C", "Ctrl-C twice"])
+def test_a_stop_signal_stops_every_process_of_the_cell(tmp_path, sigs):
     marker = tmp_path / "node"
     (tmp_path / "cell.yaml").write_text(
         "name: standin\nnodes:\n  - {name: standin, module: standin_node, params: {}}\n")
@@ -39,8 +40,10 @@ def test_a_stop_signal_stops_every_process_of_the_cell(tmp_path, sig):
         while not marker.with_suffix(".up").exists():
             assert launcher.poll() is None and time.monotonic() < deadline, "the stand-in did not start"
             time.sleep(0.05)
-        # `timeout` passes the signal on to the launcher it runs.
-        launcher.send_signal(sig)
+        # `timeout` passes the signal on to the launcher it runs. Ctrl-C pressed twice at once:
+        # the second came while the launcher began to stop, and cut the stop short.
+        for sig in sigs:
+            launcher.send_signal(sig)
         out, _ = launcher.communicate(timeout=30.0)
     finally:
         if launcher.poll() is None:
