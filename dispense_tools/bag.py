@@ -6,7 +6,9 @@ ROS 2 Jazzy's rosbag2 (storage plugin rosbag2_storage_mcap) writes them, so that
   - MCAP profile `ros2`; one schema per type, named `pkg/msg/Type`, encoding `ros2msg`, holding
     the .msg text followed by every dependency's text (rosbag2's local_message_definition_source);
     action feedback (`pkg/action/A_FeedbackMessage`), for which no .msg file exists, gets its
-    text from the .action file, with the real type names so its RIHS01 hash checks out;
+    text from the .action file, with the real type names so its RIHS01 hash checks out (stock
+    rosbag2 stores no text for it at all; Foxglove's Python ros2msg parser, mcap_ros2, refuses
+    those names, since .msg names have no underscore, and so decodes every channel but these);
   - one channel per topic, message encoding `cdr`, metadata `offered_qos_profiles` (the QoS YAML
     of metadata version 9) and `topic_type_hash` (RIHS01_...);
   - chunks compressed with zstd or lz4, each followed by its message indexes;
@@ -18,7 +20,9 @@ re-writes in the same write, so a process killed between two writes leaves a com
 that stock readers scan linearly. Topics named in `sync_topics` close the chunk and fsync at
 once. If a kill lands inside a write, BagReader still reads every record up to the truncated one.
 metadata.yaml is written when the bag opens and whenever a topic is added (so it always lists the
-topics), and rewritten with the final counts at close; `reindex()` rebuilds it after a crash.
+topics), at the first chunk (so that a bag cut short plays: `ros2 bag play` starts at its
+starting_time), and with the final counts at close; after a crash `reindex()` (or `ros2 bag
+reindex`) makes its counts exact.
 
 Everything here is ROS-free except `message_class()`/deserialisation, which import the generated
 Python message modules lazily.
@@ -561,16 +565,22 @@ class BagWriter:
         if channel_id in self._sync_channels:
             self.flush(sync=True)
         elif len(chunk) >= self._chunk_size:
-            self._write_chunk()
+            self.flush(sync=False)
 
     def flush(self, sync: bool = True) -> None:
         """Write the open chunk to the file; with `sync`, fsync it too (durable against power loss).
 
         Without sync the data is in the kernel's page cache: it survives a killed process.
+        The first chunk also rewrites metadata.yaml: `ros2 bag play` seeks to its starting_time,
+        which says the end of time until a message is counted, so a bag cut short before its
+        close would play nothing. (Not at every chunk: the YAML takes tens of milliseconds.)
         """
+        first = not self._counts
         self._write_chunk()
         if sync:
             os.fsync(self._fd)
+        if first and self._counts:
+            self._write_metadata()
 
     def close(self) -> None:
         """Write the last chunk, the rosbag2 metadata record, the summary and metadata.yaml."""

@@ -43,6 +43,9 @@ def test_redispensing_a_golden_bag_gives_the_recorded_doses(bag, tmp_path, monke
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     recorded = {m.message.dose_id: m.message
                 for m in BagReader(bag).messages(["/dose_records"], deserialize=True)}
+    # A bag recorded again without its prescriptions would compare nothing with nothing.
+    assert _statuses(bag), f"{bag.name} holds no prescription status"
+    assert recorded or bag.name == "rejected", f"{bag.name} holds no dose record"
     client = replay(bag, tmp_path)
     assert set(client.records) == set(recorded)
     for dose_id, old in recorded.items():

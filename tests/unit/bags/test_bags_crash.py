@@ -60,10 +60,14 @@ def test_sigkill_leaves_every_flushed_record_readable(tmp_path):
     # Every sample before the last dose record is there, in order; the 30 after it were lost.
     assert weights == [f"w{t}" for t in range(305) if (t + 1) % 61]
 
-    # The provisional metadata.yaml lists both topics, so rosbags opens the directory as it is.
+    # The provisional metadata.yaml lists both topics, so rosbags opens the directory as it is,
+    # and starts at the first message: `ros2 bag play` seeks to its starting_time, which said the
+    # end of time, after every message, until the bag was closed. It counts the first chunk.
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert [t["topic_metadata"]["name"] for t in info["topics_with_message_count"]] == [
         "/shelf_1/weight", "/dose_records"]
+    assert info["starting_time"]["nanoseconds_since_epoch"] == T0
+    assert info["message_count"] == 61
     with AnyReader([bag]) as other:
         seen = [(c.topic, other.deserialize(raw, c.msgtype).data) for c, _, raw in other.messages()]
         latched = next(c for c in other.connections if c.topic == "/dose_records")

@@ -21,6 +21,7 @@ from dispense_tools.bag import (
     subscription_qos, type_description_hash)
 
 SHARE = Path(sys.prefix) / "share"
+REPO = Path(__file__).resolve().parents[3]
 T0 = 1_700_000_000_000_000_000
 
 
@@ -337,6 +338,21 @@ def test_foxglove_ros2_decoder_reads_our_schemas(tmp_path):
         d.status[0].values[0].value for d in written["/diagnostics"]]
     assert [bytes(m.data) for t, m in decoded if t == "/camera/image"] == [
         bytes(i.data) for i in written["/camera/image"]]
+
+
+def test_foxglove_ros2_decoder_reads_every_message_channel_of_a_recorded_run():
+    # Every type the cell publishes, as recorded by `make demo`; the action feedback channels
+    # (pkg/action/A_FeedbackMessage) are the ones its parser cannot name (see dispense_tools.bag).
+    decoder = pytest.importorskip("mcap_ros2.decoder")
+    from mcap.reader import make_reader
+
+    (mcap,) = (REPO / "bags" / "granule_demo").glob("*.mcap")
+    with open(mcap, "rb") as f:
+        reader = make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        channels = reader.get_summary().channels.values()
+        topics = [c.topic for c in channels if "/_action/" not in c.topic]
+        decoded = {channel.topic for _, channel, _, _ in reader.iter_decoded_messages(topics=topics)}
+    assert len(topics) >= 10 and decoded == set(topics)
 
 
 def test_action_feedback_of_the_cell_reads_back_with_its_type_hash_checked(tmp_path):
