@@ -448,6 +448,8 @@ def print_latency(lat: dict, floor0: dict, floor_multi: dict) -> None:
         rows.append([label, s["n"], ms(s["p50_ms"]), ms(s["p99_ms"]), ms(s["max_ms"])])
     print_table("1. Latency, wall ms (the papers give no latency figures)",
                 ["path", "n", "p50", "p99", "max"], rows)
+    print(f"   floor pings unanswered within 1 s: single-threaded {floor0['lost']}, "
+          f"MultiThreadedExecutor {floor_multi['lost']}")
     print_table("   where the time goes (per prescription or dose, wall ms)",
                 ["hop", "n", "p50", "p99", "max"],
                 [[name, s["n"], ms(s["p50_ms"]), ms(s["p99_ms"]), ms(s["max_ms"])] for name, s in lat["hops"].items()])
@@ -593,6 +595,7 @@ def main(argv=None) -> int:
         "floor.rtt_p99_ms": floor0["rtt"]["p99_ms"], "floor.load_avg": floor0["load"],
         "floor.cell_idle_p99_ms": lat["idle_floor"]["one_way"]["p99_ms"],
         "floor.multithreaded_p99_ms": floor_multi["one_way"]["p99_ms"],
+        "floor.lost": floor0["lost"], "floor.multithreaded_lost": floor_multi["lost"],
         "latency.ratio_p99_to_floor": ratio, "latency.target_ratio": TARGET_RATIO,
         "latency.wall_s": lat["wall_s"], "latency.sim_per_wall": lat["speed"],
         "latency.load_avg_before": lat["load_before"], "latency.load_avg_after": lat["load_after"],
