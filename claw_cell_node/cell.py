@@ -119,6 +119,18 @@ class DriverClawCell:
         for group in self.groups.values():
             group.finish()
 
+    def wait_idle(self) -> list[BaseException]:
+        """After a failure: wait until no command of any group runs (the arm may still be on its
+        way to park while the pan failed, and the controller refuses commands meanwhile); their
+        errors are returned, not raised."""
+        errors = []
+        for group in self.groups.values():
+            try:
+                group.finish()
+            except BaseException as exc:
+                errors.append(exc)
+        return errors
+
     def _scan_pose(self, drawer: str):
         xyz = kin.platform_for_scan(kin.DrawerSlot(self.slots[drawer]))
         if self.motion.high_scan:

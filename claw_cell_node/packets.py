@@ -170,6 +170,10 @@ class PacketFiller:
         if self.herb is None:
             return
         drawer = self.herb.drawer
+        for exc in self.herb.cell.wait_idle():
+            if not isinstance(exc, (DeviceError, FirmwareError)):
+                raise exc
+            self.log("warning", f"after {req.dose_id}, a command still running ended: {exc}")
         self.herb = None
         for step in (lambda: self.driver.return_to_drawer(drawer), lambda: self.driver.close_drawer(drawer)):
             try:

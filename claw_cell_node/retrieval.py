@@ -16,6 +16,7 @@ next portion (`pour(wait=False)`). (c) and (d) only overlap the pan with the arm
 opens over an idle, level pan (the firmware enforces it). How the host moves the platform and
 where it grasps (blended paths, scan height, which ROI) belong to the `ClawCell` implementation.
 """
+import contextlib
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -97,10 +98,16 @@ def dispense_herb(cell: ClawCell, drawer: str, target_g: float, packets: list[in
     holds, close the drawer."""
     out = HerbResult(drawer, started=cell.now())
     cell.open_drawer(drawer)
-    carried = False  # the claw holds herbs taken back from the previous pan
-    for n, packet in enumerate(packets):
-        _, carried = fill_packet(cell, drawer, target_g, packet, model, strategy, dose, carried,
-                                 n == len(packets) - 1, out)
+    try:
+        carried = False  # the claw holds herbs taken back from the previous pan
+        for n, packet in enumerate(packets):
+            _, carried = fill_packet(cell, drawer, target_g, packet, model, strategy, dose, carried,
+                                     n == len(packets) - 1, out)
+    except BaseException:
+        # A drawer left open blocks the arm; the packet's failure, not the close's, is the news.
+        with contextlib.suppress(Exception):
+            cell.close_drawer(drawer)
+        raise
     cell.close_drawer(drawer)
     out.finished = cell.now()
     return out

@@ -173,3 +173,33 @@ def test_a_goal_without_a_usable_dose_id_is_refused(cell):
     out = filler.fill(request(0, dose_id=""), threading.Event())
     assert out.error_code == FillPacketWithHerb.Result.INVALID_GOAL, out.error_msg
     assert_safe(driver)
+
+
+def test_a_pan_fault_while_the_arm_parks_still_closes_the_drawer(tmp_path):
+    # With "ours" the arm sets off to park over the drawer as the pan starts to weigh. The
+    # controller runs in real time here (20x), so the park is still under way when the pan fails:
+    # the RETURN and CLOSE of making safe were refused as busy, and the drawer stayed open.
+    firmware = ClawFirmware(seed=3)
+    driver = ClawDriver(SimBackend(firmware, rate=20.0))
+    driver.open()
+    driver.home()
+    driver.tare()
+    weighs, weigh = [0], driver.weigh
+
+    def failing_second_weigh(*args, **kwargs):
+        weighs[0] += 1
+        if weighs[0] == 2:  # after the first grasp, as the arm parks
+            firmware.inject("loadcell_spike", grams=1e7, samples=20)  # the HX711 saturates
+        return weigh(*args, **kwargs)
+    driver.weigh = failing_second_weigh
+    logged = []
+    filler = PacketFiller(driver, locate, SLOTS, DoseJournal(tmp_path / "claw.doses"),
+                          lambda code, method: calibration.model_from_dict(SHIPPED[code][method]),
+                          lambda code, model: None, lambda level, text: logged.append((level, text)))
+    try:
+        out = filler.fill(request(0, method="ours", last_packet=True), threading.Event())
+        assert out.error_code == errors.LOADCELL_FAULT, out.error_msg
+        assert_safe(driver)
+        assert not [text for level, text in logged if level == "error"], logged
+    finally:
+        driver.close()

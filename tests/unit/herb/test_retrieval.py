@@ -174,3 +174,21 @@ def test_herbs_the_scale_cannot_see_taken_back_still_go_home():
     out = dispense_herb(cell, "d0", 9.0, [0], MODEL, PAPER)
     assert out.packets[0].removals > 1 and cell.claw == 0.0
     assert cell.packets[0] + cell.drawer_back == pytest.approx(11.5)
+
+
+def test_a_device_error_mid_herb_still_closes_the_drawer_and_is_what_is_raised():
+    cell = ScriptedCell([12.5])  # too heavy: the REMOVE stalls
+
+    def stalled_remove(grams):
+        raise DeviceError(errors.STALL, "stall")
+    cell.remove = stalled_remove
+    closes = []
+
+    def close_refused(drawer):  # the arm is still jammed
+        closes.append(drawer)
+        raise DeviceError(errors.BUSY, "busy")
+    cell.close_drawer = close_refused
+    with pytest.raises(DeviceError) as raised:
+        dispense_herb(cell, "d0", 9.0, [0, 1], MODEL, PAPER)
+    assert raised.value.code == errors.STALL  # not the close's error
+    assert closes == ["d0"]
