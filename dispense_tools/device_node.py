@@ -327,8 +327,11 @@ class DeviceNode(LifecycleNode):
             self._publish_status()
 
     def record_error(self, exc: Exception) -> None:
-        """Remember a device error for status and diagnostics; the device stays usable."""
+        """Remember a device error for status and diagnostics; the device stays usable. A FAULT
+        keeps its own reason, which says what a person must do (the goal's error is in its result)."""
         with self._state_lock:
+            if self.state == DeviceStatus.FAULT:
+                return
             self.last_error = str(exc)
             self.last_error_code = getattr(exc, "code", errors.INTERNAL)
             self._publish_status()

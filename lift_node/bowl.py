@@ -39,6 +39,7 @@ class LiftSchedule:
         self._waiting: deque = deque()
         self._held_by: int | None = None
         self._held_since = 0.0
+        self._arrived = False  # the holder's hold runs only once the lift is there
         self.bowl: Bowl | None = None
         self._bowls = 0
 
@@ -59,7 +60,7 @@ class LiftSchedule:
                     self._cv.notify_all()
                     return -1
                 holder = self._held_by
-                if holder is not None and self.clock() - self._held_since > self.hold_timeout_s:
+                if holder is not None and self._arrived and self.clock() - self._held_since > self.hold_timeout_s:
                     if self.platform_in(holder):
                         self._held_by = None  # the shelf never released: do not block the others
                     elif not told:
@@ -68,7 +69,7 @@ class LiftSchedule:
                 self._cv.wait(0.05)
             self._waiting.popleft()
             self._held_by = shelf
-            self._held_since = self.clock()
+            self._arrived = False
             if self.bowl is None or self.bowl.prescription_id != prescription_id:
                 self._bowls += 1
                 self.bowl = Bowl(f"bowl_{self._bowls}", prescription_id)
@@ -76,10 +77,12 @@ class LiftSchedule:
 
     def arrived(self, shelf: int) -> None:
         """The lift is at the shelf that holds it: its hold runs from now, not from its turn, so
-        a long way there does not cut short the time the shelf has to pour."""
+        a long way there (a stall, homing again) neither cuts short the time the shelf has to pour
+        nor hands the lift to another shelf while it is still on its way."""
         with self._cv:
             if self._held_by == shelf:
                 self._held_since = self.clock()
+                self._arrived = True
 
     def abandon(self, shelf: int) -> None:
         """The move to the shelf failed: give the lift to the next in line."""

@@ -3,14 +3,16 @@
 Action bring_bowl_to_shelf (goals served in arrival order; the lift holds at the shelf until
 release_bowl), service release_bowl, latched topic bowl (what has been poured so far), axis
 telemetry, status and diagnostics. Scheduling is lift_node.bowl (ROS-free). The shelves' own
-axis telemetry (<shelves_namespace>/shelf_N/axis) tells it whether a shelf that keeps the lift
-past its hold has its platform in: only then does the lift leave it.
+axis telemetry (<shelves_namespace>/shelf_N/axis) tells it where their platforms are: it homes
+only once every shelf's platform is seen in (a restarted lift does not know who held it), and a
+shelf that keeps it past its hold is left only once that shelf's platform is seen in.
 """
 import threading
+import time
 
 import rclpy
 from rclpy.action import ActionServer, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 from dispense_common import errors
@@ -38,6 +40,11 @@ class LiftNode(DeviceNode):
                       "after it the lift leaves a shelf whose platform is seen retracted")
         self._declare("shelves_namespace", "", "namespace of the shelves' nodes (shelf_N beneath it); "
                       "empty: the one the lift's own namespace is in")
+        self._declare("check_platforms", True, "home, and leave a shelf past its hold, only once the shelves' "
+                      "platforms are seen retracted on their axis telemetry; off only where a hardware "
+                      "interlock keeps the lift from moving into a platform")
+        self._declare("platform_wait_s", 60.0, "wait at activation for every shelf's platform to be seen "
+                      "retracted before the lift reports (FAULT) why it does not home, wall seconds")
         self.schedule = LiftSchedule(self._platform_in, self.param("hold_timeout_s"))
         self._platforms: dict[int, AxisState] = {}  # shelf -> its platform's latest telemetry
         self._kept_by: int | None = None  # a shelf past its hold whose platform is not seen in
@@ -51,14 +58,17 @@ class LiftNode(DeviceNode):
         self._server = None
         shelves = self.param("shelves_namespace") or self.get_namespace().rsplit("/", 1)[0]
         self._shelf_topics = {n: f"{shelves.rstrip('/')}/shelf_{n}/axis" for n in range(1, self.param("shelves") + 1)}
+        # Their own group: activation waits for them, in a callback of the default group.
+        shelf_group = MutuallyExclusiveCallbackGroup()
         for shelf, topic in self._shelf_topics.items():
             self.create_subscription(AxisState, topic, lambda msg, shelf=shelf: self._on_shelf_axis(shelf, msg),
-                                     TELEMETRY)
+                                     TELEMETRY, callback_group=shelf_group)
 
     def make_driver(self, backend):
         return LiftDriver(backend)
 
     def activate_device(self):
+        self._wait_platforms_in()
         self.driver.set_telemetry(self.param("telemetry_hz"), self.param("idle_telemetry_hz"))
         self.driver.home()
         # Served only while active (see the shelf weigher).
@@ -79,7 +89,8 @@ class LiftNode(DeviceNode):
         f = event.fields
         self._position_mm = float(f.get("mm", self._position_mm))
         msg = AxisState(axis="lift", steps=int(float(f.get("steps", 0))), position_mm=self._position_mm,
-                        moving=f.get("moving") == "1", limit_active=f.get("lim") == "1", homed=self.homed)
+                        moving=f.get("moving") == "1", limit_active=f.get("lim") == "1",
+                        homed=self.homed and f.get("homed") == "1")
         msg.header.stamp = self.get_clock().now().to_msg()
         self._axis_pub.publish(msg)
 
@@ -91,8 +102,34 @@ class LiftNode(DeviceNode):
         """The shelf's platform is at rest on its retracted switch (the switch at 0 mm, not the
         extended one at the end of the stroke), as the shelf last reported, with its position
         known. A shelf that never reported is not known to be clear."""
+        if not self.param("check_platforms"):
+            return True
         msg = self._platforms.get(shelf)
         return msg is not None and msg.homed and not msg.moving and msg.limit_active and msg.position_mm < 50.0
+
+    def _platform_seen(self, shelf: int) -> str:
+        last = self._platforms.get(shelf)
+        return f"{self._shelf_topics[shelf]}: " + ("nothing heard" if last is None else (
+            f"last seen at {last.position_mm:.1f} mm, {'moving' if last.moving else 'at rest'}"
+            f"{'' if last.homed else ', position not known'}"))
+
+    def _wait_platforms_in(self):
+        """Before homing: a lift that restarted does not know whether a shelf held it with its
+        platform out over the bowl, so it waits until every shelf's platform is seen in, saying
+        so (FAULT) once that takes longer than platform_wait_s. A node stopping ends the wait."""
+        deadline = time.monotonic() + self.param("platform_wait_s")
+        told = False
+        while out := [shelf for shelf in self._shelf_topics if not self._platform_in(shelf)]:
+            if not self.serving:
+                raise DeviceError(errors.CANCELLED, "stopped while waiting for the shelves' platforms")
+            if not told and time.monotonic() > deadline:
+                told = True
+                self.raise_fault(errors.TIMEOUT, "the lift does not home while a shelf's platform is not seen "
+                                 "retracted (" + "; ".join(self._platform_seen(n) for n in out) + "): it homes "
+                                 "once they are; start or home those shelves")
+            time.sleep(0.05)
+        if told:
+            self.clear_fault("every shelf's platform is seen retracted: the lift homes")
 
     def _kept(self, holder: int):
         """Called by the schedule, with its lock held, when a hold past its time keeps the lift."""
@@ -100,13 +137,9 @@ class LiftNode(DeviceNode):
             if self._kept_by == holder:
                 return
             self._kept_by = holder
-        last = self._platforms.get(holder)
-        seen = "nothing heard" if last is None else (
-            f"last seen at {last.position_mm:.1f} mm, {'moving' if last.moving else 'at rest'}"
-            f"{'' if last.homed else ', position not known'}")
         self.raise_fault(errors.TIMEOUT, (
             f"shelf {holder} has kept the lift over {self.param('hold_timeout_s'):.0f} s without releasing "
-            f"it, and its platform is not seen retracted ({self._shelf_topics[holder]}: {seen}): the lift "
+            f"it, and its platform is not seen retracted ({self._platform_seen(holder)}): the lift "
             f"stays, so as not to drive the bowl into it. Retract the platform (restart or home shelf "
             f"{holder}), or, once it is clear, free the lift: ros2 service call {self.get_namespace()}"
             f"/release_bowl dispense_msgs/srv/ReleaseBowl \"{{shelf: {holder}}}\""))
@@ -156,6 +189,9 @@ class LiftNode(DeviceNode):
         finally:
             self.set_busy(False)
         self.schedule.arrived(goal.shelf)
+        if self.schedule.held_by != goal.shelf:  # freed by hand meanwhile: another shelf's move may follow
+            return Result(error_code=Result.DEVICE_FAULT, position_mm=moved.mm,
+                          error_msg=f"the lift reached shelf {goal.shelf}, which no longer holds it: do not pour")
         if cancel.is_set():  # the shelf gave up waiting: it will not pour
             self.schedule.abandon(goal.shelf)
             return Result(error_code=Result.CANCELLED, error_msg=f"cancelled; the lift is at shelf {goal.shelf}",

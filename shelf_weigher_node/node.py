@@ -58,6 +58,7 @@ class ShelfWeigherNode(DeviceNode):
         self._group = group
         self.sequence = None
         self._server = None
+        self._platform_lost = False  # a failure left the platform where it is not known to be in
 
     def _param_str(self, name):
         return str(self.param(name))
@@ -72,6 +73,9 @@ class ShelfWeigherNode(DeviceNode):
                                          log=self.get_logger(), journal=self.journal, spoon=self._spoon)
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
+        if self._platform_lost:
+            self._platform_lost = False
+            self.clear_fault(f"shelf {self.param('shelf')}: homed again, its platform in")
         self.driver.set_rates(sps=self.param("sample_rate_sps"), telemetry_hz=self.param("telemetry_hz"),
                               idle_telemetry_hz=self.param("idle_telemetry_hz"))
         # The action exists only while the shelf is active, so a client waiting for the
@@ -100,7 +104,7 @@ class ShelfWeigherNode(DeviceNode):
             f = event.fields
             msg = AxisState(axis=f.get("axis", ""), steps=int(float(f.get("steps", 0))),
                             position_mm=float(f.get("mm", 0.0)), moving=f.get("moving") == "1",
-                            limit_active=f.get("lim") == "1", homed=self.homed)
+                            limit_active=f.get("lim") == "1", homed=self.homed and f.get("homed") == "1")
             msg.header.stamp = stamp
             self._axis_pub.publish(msg)
         elif event.kind == "event":
@@ -202,6 +206,12 @@ class ShelfWeigherNode(DeviceNode):
                 outcome = self.sequence.run(request, feedback, cancel)
             finally:
                 self.set_busy(False)
+            if not outcome.platform_in:
+                # Out of service until homed again; the platform's telemetry says "not homed"
+                # meanwhile, which keeps the lift from leaving (lift_node).
+                self._platform_lost = True
+                self.homed = False
+                self.raise_fault(DEVICE_FAULT, outcome.error_msg)
         result = Result(error_code=outcome.error_code, error_msg=outcome.error_msg,
                         measured_g=outcome.measured_g, discharge_time_s=outcome.discharge_time_s,
                         fine_from_s=outcome.fine_from_s,

@@ -76,6 +76,7 @@ class DispenseOutcome:
     overshoot: bool = False
     retries: int = 0
     poured: bool = False
+    platform_in: bool = True  # False: the platform may still be out (making safe failed)
 
 
 class DispenseSequence:
@@ -149,8 +150,14 @@ class DispenseSequence:
             if self.log is not None:
                 self.log.error(out.error_msg)
         if out.error_code:
-            step.make_safe()
-            if step.give_back_bowl() is False and out.poured:
+            out.platform_in = step.make_safe()
+            if not out.platform_in:
+                # The lift stays with this shelf, so that it does not drive the bowl into the
+                # platform; its own check of the platform's telemetry keeps it there too.
+                out.error_msg += (f"; the platform of shelf {self.shelf} may still be out"
+                                  + (", over the lift, which stays here" if step.holding_bowl else "")
+                                  + f": home shelf {self.shelf} (deactivate and activate it) once it is clear")
+            elif step.give_back_bowl() is False and out.poured:
                 out.error_code, out.error_msg = OUTCOME_UNKNOWN, out.error_msg + "; " + step.lapsed()
         self.finished[req.dose_id] = out
         self.last_summary = (f"{req.dose_id}: {out.measured_g:.2f} g of {req.target_g:.2f} g"
@@ -337,8 +344,10 @@ class _Steps:
         return (f"shelf {self.seq.shelf}: the lift no longer counted this shelf as holding it (its hold "
                 "lapsed), so the bowl may have left before the spoon flipped: check the bowl")
 
-    def make_safe(self) -> None:
-        """After a failure or cancel: platform in, guide back in front of the lift."""
+    def make_safe(self) -> bool:
+        """After a failure or cancel: platform in, guide back in front of the lift. Whether the
+        platform is known to be in."""
+        platform_in = False
         try:
             if not self.driver.status().homed:
                 # A cancel stops a running axis by ESTOP, which loses its position (the platform
@@ -347,11 +356,13 @@ class _Steps:
                 self.took(self.seq.home())
             elif self.extended:
                 self.driver.retract()
+            platform_in = True
             self.driver.move_to(LIFT_SLOT, self.req.profile, timeout_s=self.seq.move_timeout_s)
         except DeviceError as exc:
             self._log("error", f"shelf {self.seq.shelf}: could not make the mechanism safe: {exc}")
         if self.grams > SPOON_EMPTY_G and not self.out.poured and self.out.error_code != OUTCOME_UNKNOWN:
             self.out.error_msg += f"; {self.grams:.2f} g left in the spoon, to be emptied by hand"
+        return platform_in
 
     def _log(self, level: str, text: str) -> None:
         if self.seq.log is not None:

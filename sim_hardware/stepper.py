@@ -541,7 +541,7 @@ class FirmwareCore:
             lim = any(axis.switches_closed(x)) or axis.end_hit(x)
             events.append(Event("telemetry", "AX", {
                 "axis": name, "steps": str(steps), "mm": f"{steps * axis.p.mm_per_step:.2f}",
-                "moving": "1" if moving else "0", "lim": "1" if lim else "0"}))
+                "moving": "1" if moving else "0", "lim": "1" if lim else "0", "homed": "1" if axis.homed else "0"}))
         return events
 
     def axis_state(self, name: str) -> tuple[int, float, bool]:

@@ -1,6 +1,7 @@
 """A lift node in the test's process, on its own context and domain, over the simulated lift
 controller in process, not started (autostart off): the test walks its lifecycle, or has it
-spun and active beside a node of its own."""
+spun and active beside a node of its own. There are no shelves, so the lift does not look for
+their platforms unless the test asks (check_platforms) and plays the shelves itself."""
 import contextlib
 import threading
 
@@ -17,6 +18,7 @@ from tests.ros_graph import fresh_domain_id
 @contextlib.contextmanager
 def sim_lift(**parameters):
     """Yields (lift node, its context); parameters override the lift's own."""
+    parameters.setdefault("check_platforms", False)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=fresh_domain_id())
     node = LiftNode(context=context, namespace="/lift", parameter_overrides=[
@@ -31,8 +33,8 @@ def sim_lift(**parameters):
 
 
 @contextlib.contextmanager
-def active_lift(**parameters):
-    """Yields (lift node, a node for the test's own endpoints), both spun, the lift active."""
+def spun_lift(**parameters):
+    """Yields (lift node, a node for the test's own endpoints), both spun, the lift unconfigured."""
     with sim_lift(**parameters) as (lift, context):
         peer = Node("lift_test_peer", context=context)
         executor = MultiThreadedExecutor(num_threads=8, context=context)
@@ -41,10 +43,18 @@ def active_lift(**parameters):
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         try:
-            assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
-            assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
             yield lift, peer
         finally:
             executor.shutdown()
             peer.destroy_node()
             spinner.join(timeout=5)
+
+
+@contextlib.contextmanager
+def active_lift(before_activate=lambda peer: None, **parameters):
+    """As spun_lift, the lift configured and active; before_activate(peer) runs first."""
+    with spun_lift(**parameters) as (lift, peer):
+        before_activate(peer)
+        assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        yield lift, peer

@@ -1,19 +1,22 @@
-"""A shelf that keeps the lift past its hold is left only once its platform is seen retracted on
-the shelf's own axis telemetry: before, the lift drove on after hold_timeout_s whatever the
-platform did, and a shelf that went quiet with its platform out over the bowl had the bowl run
-into it. One lift node and a stand-in shelf publishing /shelf_1/axis in this process, on a
-simulated controller in process, on a domain of their own."""
+"""The lift never drives the bowl into a shelf's platform, by the shelves' own axis telemetry:
+- it homes only once every shelf's platform is seen in (before, a restarted lift homed at once
+  and served the next shelf while the shelf that had held it still had its platform out);
+- a shelf that keeps it past its hold is left only once that shelf's platform is seen in
+  (before, it drove on after hold_timeout_s whatever the platform did).
+One lift node, and stand-in shelves publishing /shelf_N/axis, in this process, on a simulated
+controller in process, on a domain of their own."""
 import threading
 import time
 import types
 
 import pytest
+from rclpy.lifecycle import TransitionCallbackReturn
 
 from dispense_common import errors
+from dispense_common.errors import DeviceError
 from dispense_msgs.msg import AxisState, DeviceStatus
 from dispense_tools.device_node import TELEMETRY
-from tests.graph.faults.sim_lift import active_lift
-from tests.ros_graph import wait_until
+from tests.graph.faults.sim_lift import active_lift, spun_lift
 
 pytestmark = pytest.mark.timeout(90)
 HOLD_S = 1.0
@@ -29,30 +32,79 @@ def platform(position_mm: float, moving: bool = False, homed: bool = True) -> Ax
                      limit_active=not moving, homed=homed)
 
 
+class Shelves:
+    """Stand-ins for the shelves' axis telemetry."""
+
+    def __init__(self, peer, count: int = 2):
+        self.axis = {n: peer.create_publisher(AxisState, f"/shelf_{n}/axis", TELEMETRY) for n in range(1, count + 1)}
+
+    def report(self, shelf: int, msg: AxisState, lift=None) -> None:
+        """Publish until the lift has it (discovery takes a moment)."""
+        deadline = time.monotonic() + 10.0
+        while True:
+            self.axis[shelf].publish(msg)
+            time.sleep(0.1)
+            heard = lift._platforms.get(shelf) if lift is not None else None
+            if lift is None or heard == msg or time.monotonic() > deadline:
+                return
+
+
 def test_the_lift_stays_at_a_shelf_whose_platform_is_not_seen_in():
-    with active_lift(hold_timeout_s=HOLD_S) as (lift, shelf):
-        axis = shelf.create_publisher(AxisState, "/shelf_1/axis", TELEMETRY)
+    shelves = {}
+
+    def all_in(peer):
+        shelves["s"] = Shelves(peer)
+
+        def publish_in():  # as idle shelves do, until the lift has heard both
+            while "done" not in shelves:
+                for n in (1, 2):
+                    shelves["s"].axis[n].publish(platform(0.0))
+                time.sleep(0.1)
+        threading.Thread(target=publish_in, daemon=True).start()
+
+    with active_lift(all_in, check_platforms=True, hold_timeout_s=HOLD_S) as (lift, _):
+        shelves["done"] = True
+        s = shelves["s"]
         assert lift._bring(bowl_request(1), threading.Event()).error_code == errors.OK
         results = []
         second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
                                   daemon=True)
         second.start()
 
-        # Shelf 1 says nothing: not known to be clear.
-        assert wait_until(lambda: lift.state == DeviceStatus.FAULT, 10.0)
-        assert "shelf 1" in lift.last_error and "nothing heard" in lift.last_error
-        assert "release_bowl" in lift.last_error  # how to free it by hand
-
-        # Out over the bowl, then on its way back in: the lift still stays.
+        # Out over the bowl, then on its way back in, then in but lost its position: it stays.
         for msg in (platform(100.0), platform(40.0, moving=True), platform(0.0, homed=False)):
-            axis.publish(msg)
-            time.sleep(4 * HOLD_S)
+            s.report(1, msg, lift)
+            time.sleep(3 * HOLD_S)
             assert second.is_alive() and lift.schedule.held_by == 1
-        assert lift.state == DeviceStatus.FAULT
+            assert lift.state == DeviceStatus.FAULT
+        assert "shelf 1" in lift.last_error and "release_bowl" in lift.last_error  # and how to free it
+        kept = lift.last_error
+        lift.record_error(DeviceError(errors.CANCELLED, "cancelled while waiting"))  # a waiting shelf gave up
+        assert lift.last_error == kept  # the fault's reason stays what the status says
 
-        axis.publish(platform(0.0))  # homed, at rest on the retracted switch
+        s.report(1, platform(0.0), lift)  # homed, at rest on the retracted switch
         second.join(30.0)
         assert not second.is_alive() and results[0].error_code == errors.OK, results
         assert lift.schedule.held_by == 2
         assert lift.state != DeviceStatus.FAULT and lift.last_error == ""
+        lift.trigger_deactivate()
+
+
+def test_the_lift_homes_only_once_every_shelfs_platform_is_seen_in():
+    with spun_lift(check_platforms=True, platform_wait_s=2.0) as (lift, peer):
+        shelves = Shelves(peer)
+        assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        shelves.report(1, platform(0.0), lift)
+        shelves.report(2, platform(100.0), lift)  # shelf 2 went down pouring, its platform out
+        activated = []
+        activation = threading.Thread(target=lambda: activated.append(lift.trigger_activate()), daemon=True)
+        activation.start()
+        activation.join(4.0)
+        assert activation.is_alive() and not lift.backend.firmware.axis.homed  # it did not move
+        assert lift.state == DeviceStatus.FAULT and "shelf_2/axis: last seen at 100.0 mm" in lift.last_error
+
+        shelves.report(2, platform(0.0), lift)  # shelf 2 homed again
+        activation.join(30.0)
+        assert activated == [TransitionCallbackReturn.SUCCESS]
+        assert lift.backend.firmware.axis.homed and lift.state != DeviceStatus.FAULT
         lift.trigger_deactivate()

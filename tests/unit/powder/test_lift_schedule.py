@@ -72,3 +72,20 @@ def test_a_lapsed_hold_keeps_the_lift_while_the_holders_platform_is_out():
     other.join(2.0)
     assert not other.is_alive() and schedule.held_by == 2
     assert kept == [1]
+
+
+def test_the_hold_does_not_lapse_while_the_lift_is_still_on_its_way():
+    clock = Clock()
+    schedule = LiftSchedule(platforms_in, hold_timeout_s=120.0, clock=clock)
+    schedule.wait_turn(1, "RX-1")
+    other = waiting(schedule, 2, "RX-1")
+    clock.now = 300.0  # the way to shelf 1 took long: a stall, homing again, the move once more
+    other.join(0.5)
+    assert other.is_alive() and schedule.held_by == 1  # shelf 1 waits at A, its platform in
+    schedule.arrived(1)
+    clock.now = 350.0
+    other.join(0.3)
+    assert other.is_alive() and schedule.held_by == 1  # 50 s since the lift got there
+    clock.now = 421.0
+    other.join(2.0)
+    assert not other.is_alive() and schedule.held_by == 2

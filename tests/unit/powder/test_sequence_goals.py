@@ -118,3 +118,26 @@ def test_a_pour_whose_answer_was_lost_is_of_unknown_outcome_not_left_in_the_spoo
     assert out.error_code == OUTCOME_UNKNOWN and "check the bowl and the spoon" in out.error_msg, out.error_msg
     assert "left in the spoon" not in out.error_msg and fw.spoon_g == pytest.approx(0.0, abs=0.01)
     assert released == [0.0]  # the bowl record does not claim it either way
+
+
+def test_a_platform_jammed_out_over_the_bowl_keeps_the_lift_and_says_so():
+    # After the pour the platform's RETRACT stalls, and so does every HOME of making safe: the
+    # lift was given back all the same, and the next shelf's bowl drove into the platform.
+    fw, backend = make_shelf()
+
+    class JamsAfterPour(ShelfWeigherDriver):
+        def pour(self, *args, **kwargs):
+            answer = super().pour(*args, **kwargs)
+            fw.inject("stall", axis="platform", extra_load_n=500.0, moves=20)
+            return answer
+    driver = JamsAfterPour(backend)
+    released = []
+    seq = DispenseSequence(driver, shelf=1, slots=5, bring_bowl=lambda *a: None,
+                           release_bowl=lambda *a: released.append(a) or True)
+    seq.home()
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
+    assert out.error_code == errors.STALL and not out.platform_in, out.error_msg
+    assert released == [] and fw.platform.x == pytest.approx(100.0, abs=1.0)
+    assert "may still be out, over the lift, which stays here" in out.error_msg and "home shelf 1" in out.error_msg
+    platform = next(e.fields for e in fw.telemetry() if e.name == "AX" and e.fields["axis"] == "platform")
+    assert platform["homed"] == "0"  # its telemetry tells the lift it is not known to be in
