@@ -114,7 +114,7 @@ HERBS = {
         sink_mm=10.0, arc_fill=1.0, wedge=0.95,  # see above; round berries do not wedge
         drop_p=0.001,
         colour_bgr=(40, 55, 185), colour_jitter=0.12,
-        hsv_lo=(0, 120, 80), hsv_hi=(12, 255, 255)),
+        hsv_lo=(170, 120, 80), hsv_hi=(12, 255, 255)),  # red: across the hue wrap
     "chinese_angelica": Herb(
         key="chinese_angelica", name="Chinese Angelica", hanzi="當歸",
         piece_g=0.25, piece_cv=0.50,  # thin slices, the largest footprint (§3.2: large pieces; see above)

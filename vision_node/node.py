@@ -1,6 +1,7 @@
 """Vision node of the herb-claw cell: finds where to grasp in the open drawer.
 
-Subscribes to the stereo camera's left/right sensor_msgs/Image and CameraInfo; serves
+Subscribes to the stereo camera's rectified left/right sensor_msgs/Image (bgr8 or rgb8; a real
+camera's through stereo_image_proc, `image_topic` image_rect_color) and CameraInfo; serves
 find_grasp_region (dispense_msgs/srv/FindGraspRegion): takes a fresh pair (on the simulated
 cell by triggering the camera's capture service, on a real camera the next pair to arrive),
 runs the HSV filter and ROI scan with the herb's colour range from the formulary, triangulates
@@ -23,6 +24,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
@@ -36,15 +38,31 @@ from vision_node.stereo import Intrinsics
 
 
 def image_array(msg: Image) -> np.ndarray:
-    if msg.encoding != "bgr8":
-        raise ValueError(f"expected bgr8 images, got {msg.encoding}")
-    return np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width, 3)
+    """A bgr8 or rgb8 Image as a BGR array; rows may be padded (`step` bytes each)."""
+    if msg.encoding not in ("bgr8", "rgb8"):
+        raise ValueError(f"expected bgr8 or rgb8 colour images (the HSV filter needs colour), got {msg.encoding}")
+    if msg.step < msg.width * 3:
+        raise ValueError(f"image step {msg.step} is less than its {msg.width} pixels of 3 bytes")
+    rows = np.frombuffer(bytes(msg.data), np.uint8)[:msg.height * msg.step].reshape(msg.height, msg.step)
+    pixels = rows[:, :msg.width * 3].reshape(msg.height, msg.width, 3)
+    return np.ascontiguousarray(pixels[:, :, ::-1] if msg.encoding == "rgb8" else pixels)
 
 
 def intrinsics(left: CameraInfo, right: CameraInfo) -> Intrinsics:
-    f = left.k[0]
-    return Intrinsics(f=f, u0=left.k[2], v0=left.k[5], width=left.width, height=left.height,
-                      baseline_mm=-right.p[3] / f * 1000.0)
+    """The rectified pair's projection: P, not K, which is the raw (distorted) image's
+    (sensor_msgs/CameraInfo). P_right[3] = -fx * baseline, the baseline in metres."""
+    f = left.p[0]
+    return Intrinsics(f=f, u0=left.p[2], v0=left.p[6], width=left.width, height=left.height,
+                      baseline_mm=-right.p[3] / right.p[0] * 1000.0)
+
+
+def image_qos(name: str) -> QoSProfile:
+    """Depth 2 either way: only the newest pair matters."""
+    if name == "reliable":
+        return QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+    if name == "sensor_data":
+        return QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
+    raise ValueError(f"image_qos must be reliable or sensor_data, not {name!r}")
 
 
 def vision_status(*, camera: str, capture_service: str, capture_ready: bool, pairs: int, pair_age_s: float | None,
@@ -85,6 +103,11 @@ class VisionNode(Node):
                       "std_srvs/Trigger that makes the camera publish one pair; empty: a streaming camera")
         self._declare("claw_breadth_mm", 28.0, "claw jaw breadth across the opening (ROI columns)")
         self._declare("image_timeout_s", 10.0, "longest wait for a fresh stereo pair, wall seconds")
+        self._declare("image_topic", "image_raw", "each side's rectified image topic under the camera namespace: "
+                      "image_raw for a camera that publishes rectified images (the simulated one), "
+                      "image_rect_color from stereo_image_proc")
+        self._declare("image_qos", "reliable", "QoS of the image subscriptions: reliable, or sensor_data for a "
+                      "camera that publishes best effort")
         layout = yaml.safe_load(pathlib.Path(self._param("drawers_file")).read_text(encoding="utf-8"))
         self.drawers = {d["id"]: dict(d, slot=i) for i, d in enumerate(layout["drawers"])}
         group = ReentrantCallbackGroup()
@@ -97,9 +120,10 @@ class VisionNode(Node):
         self._started = time.monotonic()
         self._served = self._failed = 0
         self._last_request, self._last_request_time = "", None
+        qos = image_qos(self._param("image_qos"))
         for side in ("left", "right"):
-            self.create_subscription(Image, f"{cam}/{side}/image_raw",
-                                     lambda m, s=side: self._on_image(s, m), 2, callback_group=group)
+            self.create_subscription(Image, f"{cam}/{side}/{self._param('image_topic')}",
+                                     lambda m, s=side: self._on_image(s, m), qos, callback_group=group)
             self.create_subscription(CameraInfo, f"{cam}/{side}/camera_info",
                                      lambda m, s=side: self._on_info(s, m), 2, callback_group=group)
         self._info = {}

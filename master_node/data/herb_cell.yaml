@@ -39,7 +39,7 @@ drawers:
     stock_g: 500
     low_threshold_g: 110
     lot: INITIAL-FILL
-    hsv: [{lo: [0, 120, 80], hi: [12, 255, 255]}]
+    hsv: [{lo: [170, 120, 80], hi: [12, 255, 255]}]   # lo above hi: the range wraps past 179 to 0
 
   - id: drawer_4
     medicine: DANGGUI        # 切面黄白色或淡棕黄色, 外皮黄棕色: pale brownish yellow slices

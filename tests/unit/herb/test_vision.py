@@ -74,7 +74,8 @@ def test_grasp_lands_on_the_only_heap():
     x, y, w, h = target.roi
     assert abs(target.depth_mm - frame.depth[y:y + h, x:x + w].mean()) < 8.0
     assert np.all(target.debug[y, x:x + w] == (255, 0, 0))  # the ROI drawn in blue
-    # The located point is the true point on the ROI's centre ray, to within the depth error.
+    # The located point lies on the ROI's centre ray (the focal length and principal point; this
+    # holds at any depth), and is the true point there to within the depth error.
     uc, vc = x + (w - 1) / 2, y + (h - 1) / 2
     truth = frame.point_at(uc, vc)
     np.testing.assert_allclose(target.p_camera[:2], truth[:2] * target.depth_mm / truth[2], atol=1e-6)
