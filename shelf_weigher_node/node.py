@@ -136,13 +136,14 @@ class ShelfWeigherNode(DeviceNode):
         goal = BringBowlToShelf.Goal(shelf=self.param("shelf"), prescription_id=prescription_id,
                                      dose_id=dose_id)
         sent = self._lift.send_goal_async(goal)
+        deadline = time.monotonic() + self.param("lift_timeout_s")  # for the answer and the arrival together
         handle = _wait(sent, self.param("lift_timeout_s"), cancel)
         if handle is None:
             # Given up before the lift answered: the goal may still reach it, and would bring
             # the lift here to hold for a shelf that will not pour. Take it back when it does.
             sent.add_done_callback(lambda future: self._take_back(future, dose_id))
         if handle is not None and handle.accepted:
-            wrapped = _wait(handle.get_result_async(), self.param("lift_timeout_s"), cancel)
+            wrapped = _wait(handle.get_result_async(), max(0.0, deadline - time.monotonic()), cancel)
             if wrapped is None:
                 handle.cancel_goal_async()
         if cancel.is_set():
