@@ -30,10 +30,13 @@ Mapping (R4 element -> Prescription field):
     dosageInstruction[0].text                               -> items[].note
   source is "fhir"; overrides, signer and signature are left empty.
 
-Refused: another resourceType; status other than active or draft; intent other than order;
+Refused: another resourceType; status other than active (a draft is not yet actionable: FHIR
+R4 request-status); intent other than order;
 doNotPerform true; any modifierExtension (FHIR R4 Extensibility: a modifier the reader does
 not understand forbids processing the resource);
-an element R4 does not define (usually a misspelling that would otherwise be ignored);
+an element R4 does not define, in the request and in the elements read from it (usually a
+misspelling that would otherwise be ignored); codings that name different medicines of the
+formulary;
 medicationReference; a dose range or a dose with a comparator; more than one dosage instruction
 or dose per medicine; a Bundle whose entries disagree on the prescription's header.
 
@@ -52,7 +55,7 @@ DOSES_EXTENSION = "urn:tcm-dispensing-cell:fhir:doses"
 FORMULA_EXTENSION = "urn:tcm-dispensing-cell:fhir:formula"
 UCUM = "http://unitsofmeasure.org"
 
-ACCEPTED_STATUS = ("active", "draft")
+ACCEPTED_STATUS = ("active",)
 ACCEPTED_INTENT = ("order",)
 BUNDLE_TYPES = ("collection", "transaction", "batch")
 MAX_DOSES = 2 ** 32 - 1  # Prescription.doses is a uint32
@@ -71,6 +74,16 @@ MEDICATION_REQUEST_ELEMENTS = frozenset((
     "basedOn", "groupIdentifier", "courseOfTherapyType", "insurance", "note",
     "dosageInstruction", "dispenseRequest", "substitution", "priorPrescription",
     "detectedIssue", "eventHistory"))
+# The data types read from a request (FHIR R4 Datatypes and Dosage).
+CODEABLE_CONCEPT_ELEMENTS = frozenset(("id", "extension", "coding", "text"))
+CODING_ELEMENTS = frozenset(("id", "extension", "system", "version", "code", "display", "userSelected"))
+DOSAGE_ELEMENTS = frozenset((
+    "id", "extension", "modifierExtension", "sequence", "text", "additionalInstruction",
+    "patientInstruction", "timing", "asNeededBoolean", "asNeededCodeableConcept", "site", "route",
+    "method", "doseAndRate", "maxDosePerPeriod", "maxDosePerAdministration", "maxDosePerLifetime"))
+DOSE_AND_RATE_ELEMENTS = frozenset(("id", "extension", "type", "doseRange", "doseQuantity", "rateRatio",
+                                    "rateRange", "rateQuantity"))
+QUANTITY_ELEMENTS = frozenset(("id", "extension", "value", "comparator", "unit", "system", "code"))
 BUNDLE_ELEMENTS = frozenset(("resourceType", "id", "meta", "implicitRules", "language",
                              "identifier", "type", "timestamp", "total", "link", "entry",
                              "signature"))
@@ -374,6 +387,7 @@ def _item(r: _Reader, res: dict, path: str) -> dict:
     dosage = r.object(dosages[0], f"{path}.dosageInstruction[0]") if dosages else None
     if dosage is not None:
         where = f"{path}.dosageInstruction[0]"
+        r.known_elements(dosage, DOSAGE_ELEMENTS, where, "Dosage")
         note = r.text(dosage.get("text"), f"{where}.text")
         rates = r.array(dosage.get("doseAndRate"), f"{where}.doseAndRate", required=True)
         if len(rates) > 1:
@@ -381,6 +395,7 @@ def _item(r: _Reader, res: dict, path: str) -> dict:
                   f"{where}.doseAndRate[1]")
         rate = r.object(rates[0], f"{where}.doseAndRate[0]") if rates else None
         if rate is not None:
+            r.known_elements(rate, DOSE_AND_RATE_ELEMENTS, f"{where}.doseAndRate[0]", "Dosage.doseAndRate")
             amount, unit = _dose(r, rate, f"{where}.doseAndRate[0]")
     return {"medicine": medicine, "amount": amount, "unit": unit, "note": note}
 
@@ -389,8 +404,15 @@ def _medicine(r: _Reader, concept: Any, path: str) -> str:
     concept = r.object(concept, path, required=True)
     if concept is None:
         return ""
+    r.known_elements(concept, CODEABLE_CONCEPT_ELEMENTS, path, "CodeableConcept")
     codings = [c for c in r.array(concept.get("coding"), f"{path}.coding") if isinstance(c, dict)]
+    for i, coding in enumerate(codings):
+        r.known_elements(coding, CODING_ELEMENTS, f"{path}.coding[{i}]", "Coding")
     ours = [c.get("code") for c in codings if c.get("system") == FORMULARY_SYSTEM]
+    if len(set(map(str, ours))) > 1:
+        # The codings of one concept must mean one thing: which was meant is not ours to choose.
+        r.add("value", "the codings name different medicines of the formulary: "
+              + ", ".join(dict.fromkeys(_short(c) for c in ours)), f"{path}.coding")
     candidates = [*ours, concept.get("text"), *(c.get("display") for c in codings),
                   *(c.get("code") for c in codings)]
     name = next((c for c in candidates if isinstance(c, str) and c.strip()), "")
@@ -409,6 +431,7 @@ def _dose(r: _Reader, rate: dict, path: str) -> tuple[float | None, str]:
     if quantity is None:
         return None, ""
     path = f"{path}.doseQuantity"
+    r.known_elements(quantity, QUANTITY_ELEMENTS, path, "Quantity")
     if "comparator" in quantity:
         r.add("value", f"a dose with comparator {_short(quantity['comparator'])} is not an "
               "exact amount", f"{path}.comparator")

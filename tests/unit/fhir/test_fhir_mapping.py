@@ -188,7 +188,6 @@ def test_one_reply_names_every_problem():
 
 def test_accepted_variants():
     resource = single()
-    resource["status"] = "draft"
     resource["_status"] = {"extension": [{"url": "urn:x", "valueString": "primitive extension"}]}
     resource.pop("dispenseRequest")
     dose(resource).update(unit="gram", code="g")  # UCUM code wins over the display unit
@@ -259,3 +258,16 @@ def test_outcome_is_json():
     with pytest.raises(fhir.InvalidResource) as e:
         fhir.to_prescription(fhir.parse((EXAMPLES / "bad" / "missing_kind.json").read_bytes()))
     assert json.loads(json.dumps(e.value.outcome)) == e.value.outcome
+
+
+def test_a_draft_a_misspelt_element_and_codings_of_two_medicines_are_refused():
+    resource = single()
+    resource["status"] = "draft"  # not yet actionable: it may still need sign-off
+    assert refused(resource) == [("value", "MedicationRequest.status")]
+    resource = single()
+    dose(resource)["comparater"] = "<"  # misspelt: read as an exact dose before
+    assert refused(resource) == [("structure", f"{DOSE}.comparater")]
+    resource = single()
+    resource["medicationCodeableConcept"] = {"coding": [{"system": fhir.FORMULARY_SYSTEM, "code": "GANCAO"},
+                                                        {"system": fhir.FORMULARY_SYSTEM, "code": "HAIZAO"}]}
+    assert refused(resource) == [("value", "MedicationRequest.medicationCodeableConcept.coding")]
