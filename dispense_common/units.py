@@ -53,7 +53,7 @@ class UnknownUnit(ValueError):
 
     def __init__(self, unit):
         self.unit = unit
-        super().__init__(f"unknown unit {unit!r}; accepted units: {', '.join(accepted_units())}")
+        super().__init__(f"unknown unit {repr(unit)[:40]}; accepted units: {', '.join(accepted_units())}")
 
 
 def canonical_unit(unit: str) -> str:

@@ -409,7 +409,7 @@ def _medicine(r: _Reader, concept: Any, path: str) -> str:
     for i, coding in enumerate(codings):
         r.known_elements(coding, CODING_ELEMENTS, f"{path}.coding[{i}]", "Coding")
     ours = [c.get("code") for c in codings if c.get("system") == FORMULARY_SYSTEM]
-    if len(set(map(str, ours))) > 1:
+    if len({c for c in ours if isinstance(c, str)}) > 1:
         # The codings of one concept must mean one thing: which was meant is not ours to choose.
         r.add("value", "the codings name different medicines of the formulary: "
               + ", ".join(dict.fromkeys(_short(c) for c in ours)), f"{path}.coding")

@@ -67,7 +67,7 @@ class Line:
 
     def describe(self) -> str:
         """People count from 1: 'item 3 "Szechwan Chinaberry" (川楝子 Szechwan Chinaberry)'."""
-        return f'item {self.index + 1} "{self.written}" ({self.medicine.label})'
+        return f'item {self.index + 1} "{self.written[:60]}" ({self.medicine.label})'
 
 
 @dataclasses.dataclass

@@ -30,13 +30,13 @@ class MalformedPrescription(ValueError):
 _MISSING = object()
 
 
-def _field(source: Any, name: str, default: Any = _MISSING, where: str = "") -> Any:
+def _field(source: Any, name: str, default: Any = _MISSING, where: str = "", item: str = "") -> Any:
     if isinstance(source, Mapping):
         value = source.get(name, default)
     else:
         value = getattr(source, name, default)
     if value is _MISSING:
-        raise MalformedPrescription(f"{where}field '{name}' is missing")
+        raise MalformedPrescription(f"{where}field '{name}' is missing", item)
     return value
 
 
@@ -75,9 +75,12 @@ class PrescriptionItem:
     @classmethod
     def from_mapping(cls, d: Any, position: int = 0) -> "PrescriptionItem":
         label = f"item {position + 1}"
+        if isinstance(d, (str, bytes, int, float, list, tuple)) or d is None:
+            raise MalformedPrescription(f"{label} must be a mapping of medicine, amount and unit, "
+                                        f"not {type(d).__name__} {_show(d)}")
         medicine = _text(_field(d, "medicine", where=f"{label}: "), f"{label}: medicine")
         where = f'{label} "{medicine[:60]}": '
-        amount = _field(d, "amount", where=where)
+        amount = _field(d, "amount", where=where, item=medicine)
         if isinstance(amount, bool) or not isinstance(amount, (int, float)):
             raise MalformedPrescription(f"{where}amount must be a number, not {_show(amount)}",
                                         medicine)
@@ -86,8 +89,8 @@ class PrescriptionItem:
         except OverflowError:  # an int beyond any float
             raise MalformedPrescription(f"{where}amount is too large to be a weight", medicine) from None
         return cls(medicine, amount,
-                   _text(_field(d, "unit", where=where), f"{where}unit", medicine),
-                   _text(_field(d, "note", "", where=where), f"{where}note", medicine))
+                   _text(_field(d, "unit", where=where, item=medicine), f"{where}unit", medicine),
+                   _text(_field(d, "note", "", where=where, item=medicine), f"{where}note", medicine))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -261,10 +264,22 @@ def _resolve_items(rx: Prescription, formulary: Formulary,
         if not item.medicine.strip():
             problems.append(Problem(safety.MALFORMED, f"item {index + 1}: the medicine is empty"))
             continue
+        med = formulary.lookup(item.medicine)
+        if med is None:  # first: an unknown medicine is the news, whatever its amount
+            close = formulary.suggest(item.medicine)
+            hint = ("; did you mean " + " or ".join(f"{m.label} ({m.code})" for m in close) + "?"
+                    if close else "")
+            problems.append(Problem(safety.UNKNOWN_MEDICINE,
+                                    f"{label}: not in the formulary{hint}", item.medicine))
+            continue
         try:
             grams = to_grams(item.amount, item.unit)
         except UnknownUnit as e:
             problems.append(Problem(safety.UNKNOWN_UNIT, f"{label}: {e}", item.medicine))
+            continue
+        if math.isfinite(item.amount) and item.amount > 0 and not math.isfinite(grams):
+            problems.append(Problem(safety.ABSURD_AMOUNT, f"{label}: {item.amount:.4g} {item.unit[:20]} is too "
+                                    "large to be a weight", item.medicine))
             continue
         if not (math.isfinite(grams) and grams > 0):
             problems.append(Problem(safety.BAD_AMOUNT, f"{label}: amount {item.amount!r} "
@@ -287,14 +302,6 @@ def _resolve_items(rx: Prescription, formulary: Formulary,
                 f"{label}: {weighed:.4g} g {what} is within the cell's tolerance of "
                 f"±{tolerance_g:g} g, so even nothing would pass as dispensed; weigh it by hand",
                 item.medicine))
-            continue
-        med = formulary.lookup(item.medicine)
-        if med is None:
-            close = formulary.suggest(item.medicine)
-            hint = ("; did you mean " + " or ".join(f"{m.label} ({m.code})" for m in close) + "?"
-                    if close else "")
-            problems.append(Problem(safety.UNKNOWN_MEDICINE,
-                                    f"{label}: not in the formulary{hint}", item.medicine))
             continue
         line = safety.Line(index, item.medicine, med, grams)
         first = next((x for x in lines if x.medicine.code == med.code), None)

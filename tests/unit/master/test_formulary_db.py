@@ -51,7 +51,9 @@ def test_example_herb_cell_holds_yi_guan_jian_with_colour_ranges(formulary):
     for d in drawers:
         assert d.id.startswith("drawer_") and d.hsv
         for lo, hi in d.hsv:
-            assert len(lo) == len(hi) == 3 and all(a <= b for a, b in zip(lo, hi))
+            # Hue may wrap past 179 to 0 (a red), saturation and value may not.
+            assert len(lo) == len(hi) == 3 and all(a <= b for a, b in zip(lo[1:], hi[1:]))
+            assert all(0 <= h <= 179 for h in (lo[0], hi[0]))
 
 
 def test_every_medicine_has_a_sourced_dose_range_and_a_toxicity(formulary):

@@ -116,6 +116,23 @@ def test_missing_field_is_named(formulary):
 def test_malformed_item_is_named(formulary, item, words):
     result = validate({**yi_guan_jian(), "items": [item]}, formulary)
     assert result.code == safety.MALFORMED and words in result.reason
+    if "amount" in words or "unit" in words:
+        assert result.problems[0].item == item["medicine"]  # the item, not only its text
+
+
+def test_each_rejection_gives_its_own_cause_and_item(formulary):
+    def problem(item):
+        result = validate({**yi_guan_jian(), "items": [item]}, formulary)
+        assert not result.accepted and len(result.problems) == 1, result.problems
+        return result.problems[0]
+    text = problem("當歸 3 錢")  # an item written as one string
+    assert text.code == safety.MALFORMED and "must be a mapping" in text.reason and "'medicine'" not in text.reason
+    huge = problem({"medicine": "當歸", "amount": 1e308, "unit": "jin"})  # overflows to inf in grams
+    assert huge.code == safety.ABSURD_AMOUNT and "too large" in huge.reason and huge.item == "當歸"
+    unknown = problem({"medicine": "Unobtainium", "amount": 0.1, "unit": "g"})  # also within the tolerance
+    assert unknown.code == safety.UNKNOWN_MEDICINE and unknown.item == "Unobtainium"
+    long_unit = problem({"medicine": "當歸", "amount": 3, "unit": "x" * 100_000})
+    assert long_unit.code == safety.UNKNOWN_UNIT and len(long_unit.reason) < 2000
 
 
 def test_empty_medicine_is_malformed(formulary):
