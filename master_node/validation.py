@@ -375,6 +375,9 @@ def _take_in_cell(lines: list[safety.Line], boxes: dict, cell: str, rx: Prescrip
             promised = reserved.get(best.id, 0.0)
             held = f"{best.id} ({best.tag}) holds {best.stock_g:.4g} g" + (
                 f", of which {promised:.4g} g is promised to queued doses" if promised else "")
+            if len(here) > 1:  # each medicine is weighed from one container
+                held += (f", the most of the {len(here)} containers holding it, and no one of them holds "
+                         "it all")
             problems.append(Problem(
                 safety.INSUFFICIENT_STOCK,
                 f"{line.describe()}: needs {total:.4g} g ({rx.dose_count} x "

@@ -216,6 +216,23 @@ def test_stock_promised_to_queued_doses_is_not_available(formulary):
     assert "300 g is promised" in problem.reason
 
 
+def test_stock_split_over_two_gallipots_is_refused_saying_no_one_holds_it_all(tmp_path):
+    # Each medicine is weighed from one container: 50 g free in each of two is not 90 g.
+    import shutil
+    from master_node.formulary import DATA_DIR, Formulary
+    data = tmp_path / "data"
+    shutil.copytree(DATA_DIR, data)
+    layout = data / "powder_cell.yaml"
+    layout.write_text(layout.read_text() + "  - {shelf: 2, slot: 6, medicine: DANGGUI, tag: GP-S2-6, "
+                      "capacity_g: 500, stock_g: 500, low_threshold_g: 50, lot: L2}\n")
+    two = Formulary(data_dir=data)
+    reserved = {box.id: box.stock_g - 50.0 for box in two.containers("DANGGUI", "granules")}
+    assert len(reserved) == 2
+    result = validate(rx([("當歸", 1.5, "g")], kind="granules", doses=60), two, reserved=reserved)
+    problem = only(result, safety.INSUFFICIENT_STOCK)
+    assert "the most of the 2 containers holding it, and no one of them holds it all" in problem.reason
+
+
 # --- dose limits ---------------------------------------------------------------------------
 
 def test_dose_above_hard_maximum_per_packet(formulary):
