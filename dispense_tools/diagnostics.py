@@ -16,6 +16,7 @@ import dataclasses
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 
 # diagnostic_msgs/DiagnosticStatus levels.
@@ -50,4 +51,7 @@ def publish_periodically(node, status: Callable[[], Status], period_s: float = P
             values=[KeyValue(key=k, value=v) for k, v in s.values.items()])])
         array.header.stamp = node.get_clock().now().to_msg()
         publisher.publish(array)
-    return node.create_timer(period_s, publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    # A group of its own: a lifecycle transition that waits (the lift, for the shelves' platforms)
+    # must not silence the status that says why.
+    return node.create_timer(period_s, publish, clock=Clock(clock_type=ClockType.STEADY_TIME),
+                             callback_group=MutuallyExclusiveCallbackGroup())

@@ -26,6 +26,9 @@ from lift_node.bowl import LiftSchedule
 from lift_node.driver import LiftDriver
 
 Result = BringBowlToShelf.Result
+# assumption: three periods of the shelves' idle telemetry (idle_telemetry_hz 1 Hz): a shelf not
+# heard from by then is down, not slow.
+LISTEN_S = 3.0
 
 
 class LiftNode(DeviceNode):
@@ -95,8 +98,14 @@ class LiftNode(DeviceNode):
         self._axis_pub.publish(msg)
 
     def _on_shelf_axis(self, shelf: int, msg: AxisState):
-        if msg.axis == "platform":
-            self._platforms[shelf] = msg
+        if msg.axis != "platform":
+            return
+        self._platforms[shelf] = msg
+        if shelf == self._kept_by and self._platform_in(shelf):
+            # The shelf that kept the lift is clear: the next shelf to ask gets the lift at once.
+            with self._state_lock:
+                self._kept_by = None
+            self.clear_fault(f"shelf {shelf}'s platform is seen retracted")
 
     def _platform_in(self, shelf: int) -> bool:
         """The shelf's platform is at rest on its retracted switch (the switch at 0 mm, not the
@@ -115,21 +124,35 @@ class LiftNode(DeviceNode):
 
     def _wait_platforms_in(self):
         """Before homing: a lift that restarted does not know whether a shelf held it with its
-        platform out over the bowl, so it waits until every shelf's platform is seen in, saying
-        so (FAULT) once that takes longer than platform_wait_s. A node stopping ends the wait."""
-        deadline = time.monotonic() + self.param("platform_wait_s")
+        platform out over the bowl, so it waits until no shelf's platform is seen out and no
+        shelf holds it (a shelf it stood at before a re-activation will pour and release it),
+        saying so (FAULT) once that takes longer than platform_wait_s. A shelf that says nothing
+        within LISTEN_S is not waited for: its node is down, and a cell with one shelf down still
+        serves the others. A node stopping ends the wait."""
+        start = time.monotonic()
         told = False
-        while out := [shelf for shelf in self._shelf_topics if not self._platform_in(shelf)]:
+        while True:
+            listening = time.monotonic() - start < LISTEN_S
+            held = self.schedule.held_by
+            out = [n for n in self._shelf_topics
+                   if n == held or (not self._platform_in(n) and (n in self._platforms or listening))]
+            if not out:
+                break
             if not self.serving:
                 raise DeviceError(errors.CANCELLED, "stopped while waiting for the shelves' platforms")
-            if not told and time.monotonic() > deadline:
+            if not told and time.monotonic() - start > self.param("platform_wait_s"):
                 told = True
-                self.raise_fault(errors.TIMEOUT, "the lift does not home while a shelf's platform is not seen "
-                                 "retracted (" + "; ".join(self._platform_seen(n) for n in out) + "): it homes "
-                                 "once they are; start or home those shelves")
+                self.raise_fault(errors.TIMEOUT, "the lift does not home while " + "; ".join(
+                    f"shelf {n} holds it" if n == held else self._platform_seen(n) for n in out)
+                    + ": it homes once every platform is seen retracted and the holder has released it "
+                    f"(free it by hand: ros2 service call {self.get_namespace()}/release_bowl "
+                    "dispense_msgs/srv/ReleaseBowl \"{shelf: N}\")")
             time.sleep(0.05)
+        silent = [n for n in self._shelf_topics if n not in self._platforms]
+        if silent and self.param("check_platforms"):
+            self.get_logger().warning("homing with no word from " + ", ".join(self._shelf_topics[n] for n in silent))
         if told:
-            self.clear_fault("every shelf's platform is seen retracted: the lift homes")
+            self.clear_fault("no platform is seen out and no shelf holds the lift: it homes")
 
     def _kept(self, holder: int):
         """Called by the schedule, with its lock held, when a hold past its time keeps the lift."""

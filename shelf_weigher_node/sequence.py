@@ -365,5 +365,11 @@ class _Steps:
         return platform_in
 
     def _log(self, level: str, text: str) -> None:
-        if self.seq.log is not None:
-            getattr(self.seq.log, level)(text)
+        # One call site per severity: an rclpy logger refuses a call site whose severity changes
+        # ("Logger severity cannot be changed between calls"), and the dose would fail with it.
+        if self.seq.log is None:
+            return
+        if level == "error":
+            self.seq.log.error(text)
+        else:
+            self.seq.log.warning(text)

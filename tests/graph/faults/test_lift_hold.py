@@ -66,6 +66,7 @@ def test_the_lift_stays_at_a_shelf_whose_platform_is_not_seen_in():
         shelves["done"] = True
         s = shelves["s"]
         assert lift._bring(bowl_request(1), threading.Event()).error_code == errors.OK
+        s.report(1, platform(100.0), lift)  # out over the bowl, before anyone waits
         results = []
         second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
                                   daemon=True)
@@ -106,5 +107,15 @@ def test_the_lift_homes_only_once_every_shelfs_platform_is_seen_in():
         shelves.report(2, platform(0.0), lift)  # shelf 2 homed again
         activation.join(30.0)
         assert activated == [TransitionCallbackReturn.SUCCESS]
+        assert lift.backend.firmware.axis.homed and lift.state != DeviceStatus.FAULT
+        lift.trigger_deactivate()
+
+
+def test_a_shelf_that_says_nothing_is_not_waited_for():
+    # Its node is down: the lift still homes and serves the other shelf, as before it looked.
+    with spun_lift(check_platforms=True) as (lift, peer):
+        Shelves(peer).report(1, platform(0.0), lift)
+        assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
         assert lift.backend.firmware.axis.homed and lift.state != DeviceStatus.FAULT
         lift.trigger_deactivate()

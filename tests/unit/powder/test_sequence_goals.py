@@ -141,3 +141,17 @@ def test_a_platform_jammed_out_over_the_bowl_keeps_the_lift_and_says_so():
     assert "may still be out, over the lift, which stays here" in out.error_msg and "home shelf 1" in out.error_msg
     platform = next(e.fields for e in fw.telemetry() if e.name == "AX" and e.fields["axis"] == "platform")
     assert platform["homed"] == "0"  # its telemetry tells the lift it is not known to be in
+
+
+def test_one_node_logger_takes_a_shelfs_warnings_after_its_errors():
+    # rclpy's logger refuses a call site whose severity changes: once making safe had logged an
+    # error, the next stall retry's warning raised, and failed its dose as an internal error.
+    from rclpy.logging import get_logger
+
+    from shelf_weigher_node.sequence import DispenseOutcome, _Steps
+    seq = DispenseSequence(None, shelf=1, slots=5, bring_bowl=lambda *a: None, release_bowl=lambda *a: None,
+                           log=get_logger("shelf_logging_test"))
+    step = _Steps(seq, DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), DispenseOutcome(),
+                  lambda *a: None, threading.Event())
+    for level in ("error", "warning", "error", "warning"):
+        step._log(level, f"a {level}")

@@ -1,0 +1,72 @@
+"""A shelf out of service for two reasons at once serves again only when both are mended: its
+platform jammed out over the bowl as it extended to pour, and the dose it weighed is still in
+the spoon. Emptying the spoon used to put it back in service with its platform's position
+unknown (its telemetry still telling the lift so), and homing it again used to do the same with
+the spoon still full. One shelf node over the simulated shelf controller in process, on a
+domain of its own."""
+import threading
+import time
+import types
+
+import pytest
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+
+from dispense_msgs.action import DispenseFromGallipot
+from dispense_msgs.msg import DeviceStatus
+from shelf_weigher_node.node import ShelfWeigherNode
+from tests.ros_graph import fresh_domain_id, wait_until
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def dose(shelf, dose_id: str):
+    goal = DispenseFromGallipot.Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], medicine="Chinese Angelica",
+                                     medicine_code="DANGGUI", slot=1, target_g=2.0, tolerance_g=0.2)
+    handle = types.SimpleNamespace(request=goal, publish_feedback=lambda feedback: None, is_cancel_requested=False,
+                                   abort=lambda: None, succeed=lambda: None, canceled=lambda: None)
+    return shelf._dispense(handle, threading.Event())
+
+
+def test_a_shelf_serves_again_only_once_its_platform_is_homed_and_its_spoon_emptied(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    shelf = ShelfWeigherNode(context=context, namespace="/shelf_1", parameter_overrides=[
+        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
+        Parameter("sim_device", value="shelf_1"), Parameter("sim_rate", value=20.0),
+        Parameter("autostart", value=False), Parameter("state_dir", value=str(tmp_path))])
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(shelf)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert shelf.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert shelf.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        firmware = shelf.backend.firmware
+        released = []
+        shelf.sequence.bring_bowl = lambda *a: firmware.inject("stall", axis="platform", extra_load_n=500.0,
+                                                                 moves=20)  # the lift is there; the platform jams
+        shelf.sequence.release_bowl = lambda *a: released.append(a) or True
+        result = dose(shelf, "RX-A/0/0/0")
+        assert result.error_code and "may still be out, over the lift" in result.error_msg
+        assert released == [] and not shelf.homed and shelf.state == DeviceStatus.FAULT
+        assert wait_until(lambda: "spoon reads" in shelf.last_error, 30.0), shelf.last_error
+        assert "may still be out" in shelf.last_error  # both reasons stand
+
+        firmware.inject("spoon_emptied")
+        assert wait_until(lambda: "spoon reads" not in shelf.last_error, 30.0), shelf.last_error
+        time.sleep(1.0)
+        assert shelf.state == DeviceStatus.FAULT and "may still be out" in shelf.last_error and not shelf.homed
+
+        firmware.platform.extra_load_n, firmware.platform.extra_load_moves = 0.0, 0  # freed by hand
+        assert shelf.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert shelf.trigger_activate() == TransitionCallbackReturn.SUCCESS  # homed again
+        assert shelf.state != DeviceStatus.FAULT and shelf.homed and shelf.last_error == ""
+        shelf.trigger_deactivate()
+    finally:
+        executor.shutdown()
+        shelf.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=5)
