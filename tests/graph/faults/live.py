@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from dispense_msgs.msg import (DeviceStatus, DoseRecord, Prescription, PrescriptionItem, SimTruth,
@@ -32,6 +33,8 @@ class LiveTools:
         self.record_count: dict[str, int] = {}  # dose_id -> records published for it
         self._on_weight: list = []
         self.device_status: dict[str, DeviceStatus] = {}
+        self.master_queues: dict[str, str] = {}  # "queue shelf_1" -> the master's word on it
+        client.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, 50)
         for ns in DEVICES:
             client.create_subscription(DeviceStatus, f"{ns}/status",
                                        lambda msg, ns=ns: self.device_status.__setitem__(ns, msg), LATCHED)
@@ -42,6 +45,18 @@ class LiveTools:
             client.create_subscription(WeightReading, f"/shelf_{shelf}/weight",
                                        lambda msg, shelf=shelf: self._weight(shelf, msg),
                                        QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE))
+
+    def _diagnostics(self, msg):
+        for status in msg.status:
+            if status.name == "master":
+                with self.lock:
+                    self.master_queues = {v.key: v.value for v in status.values if v.key.startswith("queue ")}
+
+    def in_service(self, queue: str) -> bool:
+        """The master counts the queue's device in service again (it heard its status)."""
+        with self.lock:
+            word = self.master_queues.get(f"queue {queue}")
+        return word is not None and "out of service" not in word
 
     def _truth(self, msg):
         if msg.destination == "bowl":

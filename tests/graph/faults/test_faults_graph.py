@@ -217,6 +217,9 @@ def test_a_spoon_left_holding_powder_takes_its_shelf_out_of_service_until_it_is_
 
         tools.inject("shelf_1", "spoon_emptied")  # a person empties it
         assert wait_until(lambda: shelf_1().state == DeviceStatus.IDLE, 30), shelf_1()
+        # The master hears the shelf's status on its own subscription; an order sent before it has
+        # would still be refused as out of service.
+        assert wait_until(lambda: tools.in_service("shelf_1"), 30), tools.master_queues
         cell.submit(granules("RX-AGAIN", [("Liquorice Root", 0.6)]))
         final = cell.final("RX-AGAIN", 120)
         assert final is not None and final.state == PrescriptionStatus.DONE, final
