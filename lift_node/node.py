@@ -3,7 +3,7 @@
 Action bring_bowl_to_shelf (goals served in arrival order; the lift holds at the shelf until
 release_bowl), service release_bowl, latched topic bowl (what has been poured so far), axis
 telemetry, status and diagnostics. Scheduling is lift_node.bowl (ROS-free). The shelves' own
-axis telemetry (<shelves_namespace>/shelf_N/axis) tells it where their platforms are: it homes
+platform state (<shelves_namespace>/shelf_N/platform, latched) tells it where their platforms are: it homes
 only once every shelf's platform is seen in (a restarted lift does not know who held it), and a
 shelf that keeps it past its hold is left only once that shelf's platform is seen in.
 """
@@ -26,8 +26,8 @@ from lift_node.bowl import LiftSchedule
 from lift_node.driver import LiftDriver
 
 Result = BringBowlToShelf.Result
-# assumption: three periods of the shelves' idle telemetry (idle_telemetry_hz 1 Hz): a shelf not
-# heard from by then is down, not slow.
+# assumption: a live shelf's latched platform state arrives within a second of discovery; one
+# not heard from in three is down, not slow.
 LISTEN_S = 3.0
 
 
@@ -44,7 +44,7 @@ class LiftNode(DeviceNode):
         self._declare("shelves_namespace", "", "namespace of the shelves' nodes (shelf_N beneath it); "
                       "empty: the one the lift's own namespace is in")
         self._declare("check_platforms", True, "home, and leave a shelf past its hold, only once the shelves' "
-                      "platforms are seen retracted on their axis telemetry; off only where a hardware "
+                      "platforms are seen retracted on their platform state; off only where a hardware "
                       "interlock keeps the lift from moving into a platform")
         self._declare("platform_wait_s", 60.0, "wait at activation for every shelf's platform to be seen "
                       "retracted before the lift reports (FAULT) why it does not home, wall seconds")
@@ -60,12 +60,12 @@ class LiftNode(DeviceNode):
         self._group = group
         self._server = None
         shelves = self.param("shelves_namespace") or self.get_namespace().rsplit("/", 1)[0]
-        self._shelf_topics = {n: f"{shelves.rstrip('/')}/shelf_{n}/axis" for n in range(1, self.param("shelves") + 1)}
+        self._shelf_topics = {n: f"{shelves.rstrip('/')}/shelf_{n}/platform" for n in range(1, self.param("shelves") + 1)}
         # Their own group: activation waits for them, in a callback of the default group.
         shelf_group = MutuallyExclusiveCallbackGroup()
         for shelf, topic in self._shelf_topics.items():
-            self.create_subscription(AxisState, topic, lambda msg, shelf=shelf: self._on_shelf_axis(shelf, msg),
-                                     TELEMETRY, callback_group=shelf_group)
+            self.create_subscription(AxisState, topic, lambda msg, shelf=shelf: self._on_shelf_platform(shelf, msg),
+                                     LATCHED, callback_group=shelf_group)
 
     def make_driver(self, backend):
         return LiftDriver(backend)
@@ -97,9 +97,7 @@ class LiftNode(DeviceNode):
         msg.header.stamp = self.get_clock().now().to_msg()
         self._axis_pub.publish(msg)
 
-    def _on_shelf_axis(self, shelf: int, msg: AxisState):
-        if msg.axis != "platform":
-            return
+    def _on_shelf_platform(self, shelf: int, msg: AxisState):
         self._platforms[shelf] = msg
         if shelf == self._kept_by and self._platform_in(shelf):
             # The shelf that kept the lift is clear: the next shelf to ask gets the lift at once.

@@ -19,7 +19,7 @@ from dispense_msgs.action import BringBowlToShelf, DispenseFromGallipot
 from dispense_msgs.msg import AxisState, WeightReading
 from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.action_client import ActionClient
-from dispense_tools.device_node import TELEMETRY, DeviceNode
+from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
 from dispense_tools.spin import spin
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
 from shelf_weigher_node.sequence import DEVICE_FAULT, DispenseRequest, DispenseSequence, SequenceError
@@ -50,6 +50,10 @@ class ShelfWeigherNode(DeviceNode):
         group = ReentrantCallbackGroup()
         self._weight_pub = self.create_publisher(WeightReading, "weight", TELEMETRY)
         self._axis_pub = self.create_publisher(AxisState, "axis", TELEMETRY)
+        # The platform's state for the lift (lift_node), latched and only when it changes: the
+        # axis telemetry comes at 1 Hz of controller time even at rest, 60 a wall second at rate 60.
+        self._platform_pub = self.create_publisher(AxisState, "platform", LATCHED)
+        self._platform_key = None
         lift = self._param_str("lift_namespace")
         self._lift = ActionClient(self, BringBowlToShelf, f"{lift}/bring_bowl_to_shelf", callback_group=group)
         self._release = self.create_client(ReleaseBowl, f"{lift}/release_bowl", callback_group=group)
@@ -107,6 +111,11 @@ class ShelfWeigherNode(DeviceNode):
                             limit_active=f.get("lim") == "1", homed=self.homed and f.get("homed") == "1")
             msg.header.stamp = stamp
             self._axis_pub.publish(msg)
+            if msg.axis == "platform":
+                key = (msg.moving, msg.limit_active, msg.homed, int(msg.position_mm // 10))
+                if key != self._platform_key:
+                    self._platform_key = key
+                    self._platform_pub.publish(msg)
         elif event.kind == "event":
             self.get_logger().info(f"controller event {event.name}: {event.fields}")
 

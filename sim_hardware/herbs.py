@@ -114,7 +114,9 @@ HERBS = {
         sink_mm=10.0, arc_fill=1.0, wedge=0.95,  # see above; round berries do not wedge
         drop_p=0.001,
         colour_bgr=(40, 55, 185), colour_jitter=0.12,
-        hsv_lo=(170, 120, 80), hsv_hi=(12, 255, 255)),  # red: across the hue wrap
+        # The formulary's range also takes hue 170-179 (real berries run to crimson); this
+        # colour stays near hue 3, so the simulation's own range need not.
+        hsv_lo=(0, 120, 80), hsv_hi=(12, 255, 255)),
     "chinese_angelica": Herb(
         key="chinese_angelica", name="Chinese Angelica", hanzi="當歸",
         piece_g=0.25, piece_cv=0.50,  # thin slices, the largest footprint (§3.2: large pieces; see above)

@@ -41,19 +41,15 @@ def herb_mask(bgr: np.ndarray, hsv_lo, hsv_hi) -> np.ndarray:
         cv2.inRange(hsv, np.array([0, lo[1], lo[2]], np.uint8), hi)
 
 
-def _positions(start: int, last: int, stride: int) -> np.ndarray:
-    """start, start + stride, ... and `last` itself: the ROI also stands flush with the far edge."""
-    steps = np.arange(start, last + 1, stride)
-    return steps if steps[-1] == last else np.append(steps, last)
-
-
 def _roi_counts(mask, roi_w, roi_h, stride, region):
     rx, ry, rw, rh = region if region is not None else (0, 0, mask.shape[1], mask.shape[0])
     if roi_w > rw or roi_h > rh:
         raise ValueError("ROI larger than the search region")
     integral = cv2.integral((mask > 0).astype(np.uint8))
-    ys = _positions(ry, ry + rh - roi_h, stride)
-    xs = _positions(rx, rx + rw - roi_w, stride)
+    # Fig. 6's steps of `stride` from the region's start; up to stride - 1 px at the far edges
+    # are not a position of their own.
+    ys = np.arange(ry, ry + rh - roi_h + 1, stride)
+    xs = np.arange(rx, rx + rw - roi_w + 1, stride)
     Y, X = np.meshgrid(ys, xs, indexing="ij")
     counts = integral[Y + roi_h, X + roi_w] - integral[Y, X + roi_w] - integral[Y + roi_h, X] + integral[Y, X]
     return X, Y, counts

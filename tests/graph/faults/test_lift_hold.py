@@ -1,9 +1,9 @@
-"""The lift never drives the bowl into a shelf's platform, by the shelves' own axis telemetry:
+"""The lift never drives the bowl into a shelf's platform, by the shelves' own platform state:
 - it homes only once every shelf's platform is seen in (before, a restarted lift homed at once
   and served the next shelf while the shelf that had held it still had its platform out);
 - a shelf that keeps it past its hold is left only once that shelf's platform is seen in
   (before, it drove on after hold_timeout_s whatever the platform did).
-One lift node, and stand-in shelves publishing /shelf_N/axis, in this process, on a simulated
+One lift node, and stand-in shelves publishing /shelf_N/platform, in this process, on a simulated
 controller in process, on a domain of their own."""
 import threading
 import time
@@ -15,7 +15,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from dispense_common import errors
 from dispense_common.errors import DeviceError
 from dispense_msgs.msg import AxisState, DeviceStatus
-from dispense_tools.device_node import TELEMETRY
+from dispense_tools.device_node import LATCHED
 from tests.graph.faults.sim_lift import active_lift, spun_lift
 
 pytestmark = pytest.mark.timeout(90)
@@ -33,10 +33,10 @@ def platform(position_mm: float, moving: bool = False, homed: bool = True) -> Ax
 
 
 class Shelves:
-    """Stand-ins for the shelves' axis telemetry."""
+    """Stand-ins for the shelves' platform state."""
 
     def __init__(self, peer, count: int = 2):
-        self.axis = {n: peer.create_publisher(AxisState, f"/shelf_{n}/axis", TELEMETRY) for n in range(1, count + 1)}
+        self.axis = {n: peer.create_publisher(AxisState, f"/shelf_{n}/platform", LATCHED) for n in range(1, count + 1)}
 
     def report(self, shelf: int, msg: AxisState, lift=None) -> None:
         """Publish until the lift has it (discovery takes a moment)."""
@@ -102,7 +102,7 @@ def test_the_lift_homes_only_once_every_shelfs_platform_is_seen_in():
         activation.start()
         activation.join(4.0)
         assert activation.is_alive() and not lift.backend.firmware.axis.homed  # it did not move
-        assert lift.state == DeviceStatus.FAULT and "shelf_2/axis: last seen at 100.0 mm" in lift.last_error
+        assert lift.state == DeviceStatus.FAULT and "shelf_2/platform: last seen at 100.0 mm" in lift.last_error
 
         shelves.report(2, platform(0.0), lift)  # shelf 2 homed again
         activation.join(30.0)

@@ -105,10 +105,3 @@ def test_a_drawer_with_no_herb_in_view_is_a_failure_not_a_blind_grasp():
     with pytest.raises(ValueError, match="no herb in view"):
         _scene(drawer, kin.DrawerSlot(1), 2)
 
-
-def test_the_roi_scan_reaches_the_far_right_and_bottom_edges():
-    # With a stride of 4 the scan stopped up to 3 px short of them: a heap in the corner was
-    # found 1 px off and its fill read 0.96.
-    mask = np.zeros((100, 123), np.uint8)
-    mask[77:, 100:] = 255  # 23 x 23 in the bottom-right corner
-    assert gf.densest_roi(mask, 23, 23, 4) == ((100, 77, 23, 23), 1.0)
