@@ -76,6 +76,7 @@ class DeviceNode(LifecycleNode):
         self.last_error = ""
         self.last_error_code = 0
         self._activation_fault = False  # FAULT because the last activation failed
+        self._faults: dict[str, tuple[int, str]] = {}  # reason -> (code, text) of what raise_fault raised
         self.serving = False  # active and taking goals; False from the moment it begins to stop
         self._lock = threading.Lock()
         # state and last error change from action threads and from the driver's reader thread
@@ -336,15 +337,26 @@ class DeviceNode(LifecycleNode):
             self.last_error_code = getattr(exc, "code", errors.INTERNAL)
             self._publish_status()
 
-    def raise_fault(self, code: int, text: str) -> None:
-        """A condition of the device that needs a person: FAULT, until clear_fault."""
-        self._fail(text, DeviceError(code, text))
-
-    def clear_fault(self, text: str) -> None:
-        """The condition raise_fault reported is mended (text: how it was seen to be)."""
+    def raise_fault(self, reason: str, code: int, text: str) -> None:
+        """A condition of the device that needs a person (`reason` names it: a shelf's "spoon",
+        the lift's "kept"): FAULT, until every condition raised is mended (clear_fault). The
+        status says all of them."""
         with self._state_lock:
-            if self.state == DeviceStatus.FAULT:
+            self._faults[reason] = (code, text)
+            self._fail("; ".join(t for _, t in self._faults.values()), DeviceError(code, text))
+
+    def clear_fault(self, reason: str, text: str) -> None:
+        """The condition raised as `reason` is mended (text: how it was seen to be); the device
+        serves again once none is left. A reason not raised changes nothing."""
+        with self._state_lock:
+            if self._faults.pop(reason, None) is None:
+                return
+            if self._faults:
                 self.get_logger().info(text)
+                code = next(iter(self._faults.values()))[0]
+                self._fail("; ".join(t for _, t in self._faults.values()), DeviceError(code, ""))
+            elif self.state == DeviceStatus.FAULT:
+                self.get_logger().info(f"{text}; back in service")
                 self.state = DeviceStatus.IDLE
                 self.last_error, self.last_error_code = "", 0
                 self._publish_status()

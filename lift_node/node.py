@@ -103,7 +103,7 @@ class LiftNode(DeviceNode):
             # The shelf that kept the lift is clear: the next shelf to ask gets the lift at once.
             with self._state_lock:
                 self._kept_by = None
-            self.clear_fault(f"shelf {shelf}'s platform is seen retracted")
+            self.clear_fault("kept", f"shelf {shelf}'s platform is seen retracted")
 
     def _platform_in(self, shelf: int) -> bool:
         """The shelf's platform is at rest on its retracted switch (the switch at 0 mm, not the
@@ -140,7 +140,7 @@ class LiftNode(DeviceNode):
                 raise DeviceError(errors.CANCELLED, "stopped while waiting for the shelves' platforms")
             if not told and time.monotonic() - start > self.param("platform_wait_s"):
                 told = True
-                self.raise_fault(errors.TIMEOUT, "the lift does not home while " + "; ".join(
+                self.raise_fault("platforms", errors.TIMEOUT, "the lift does not home while " + "; ".join(
                     f"shelf {n} holds it" if n == held else self._platform_seen(n) for n in out)
                     + ": it homes once every platform is seen retracted and the holder has released it "
                     f"(free it by hand: ros2 service call {self.get_namespace()}/release_bowl "
@@ -149,8 +149,7 @@ class LiftNode(DeviceNode):
         silent = [n for n in self._shelf_topics if n not in self._platforms]
         if silent and self.param("check_platforms"):
             self.get_logger().warning("homing with no word from " + ", ".join(self._shelf_topics[n] for n in silent))
-        if told:
-            self.clear_fault("no platform is seen out and no shelf holds the lift: it homes")
+        self.clear_fault("platforms", "no platform is seen out and no shelf holds the lift: it homes")
 
     def _kept(self, holder: int):
         """Called by the schedule, with its lock held, when a hold past its time keeps the lift."""
@@ -158,7 +157,7 @@ class LiftNode(DeviceNode):
             if self._kept_by == holder:
                 return
             self._kept_by = holder
-        self.raise_fault(errors.TIMEOUT, (
+        self.raise_fault("kept", errors.TIMEOUT, (
             f"shelf {holder} has kept the lift over {self.param('hold_timeout_s'):.0f} s without releasing "
             f"it, and its platform is not seen retracted ({self._platform_seen(holder)}): the lift "
             f"stays, so as not to drive the bowl into it. Retract the platform (restart or home shelf "
@@ -170,7 +169,7 @@ class LiftNode(DeviceNode):
             if self._kept_by is None or self.schedule.held_by == self._kept_by:
                 return
             holder, self._kept_by = self._kept_by, None
-        self.clear_fault(f"shelf {holder} no longer keeps the lift")
+        self.clear_fault("kept", f"shelf {holder} no longer keeps the lift")
 
     def diagnostic_values(self):
         held = self.schedule.held_by

@@ -62,9 +62,6 @@ class ShelfWeigherNode(DeviceNode):
         self._group = group
         self.sequence = None
         self._server = None
-        # Why the shelf is out of service, each mended on its own: "spoon" (powder left in it
-        # between doses), "platform" (a failure left it where it is not known to be in).
-        self._faults: dict[str, str] = {}
 
     def _param_str(self, name):
         return str(self.param(name))
@@ -79,7 +76,7 @@ class ShelfWeigherNode(DeviceNode):
                                          log=self.get_logger(), journal=self.journal, spoon=self._spoon)
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
-        self._mended("platform", f"shelf {self.param('shelf')}: homed again, its platform in")
+        self.clear_fault("platform", f"shelf {self.param('shelf')}: homed again, its platform in")
         self.driver.set_rates(sps=self.param("sample_rate_sps"), telemetry_hz=self.param("telemetry_hz"),
                               idle_telemetry_hz=self.param("idle_telemetry_hz"))
         # The action exists only while the shelf is active, so a client waiting for the
@@ -123,27 +120,12 @@ class ShelfWeigherNode(DeviceNode):
         turned = self._spoon.push(sample.t, sample.grams, sample.stable, idle=not self._busy.locked())
         shelf = self.param("shelf")
         if turned:
-            self._fault("spoon", f"shelf {shelf}: the spoon reads {sample.grams - self._spoon.zero_g:+.2f} g "
-                                 "between doses (powder left in it, or load-cell drift): empty it by hand "
-                                 "and check the load cell; the shelf serves again once the spoon reads empty")
+            self.raise_fault("spoon", DEVICE_FAULT,
+                             f"shelf {shelf}: the spoon reads {sample.grams - self._spoon.zero_g:+.2f} g "
+                             "between doses (powder left in it, or load-cell drift): empty it by hand "
+                             "and check the load cell; the shelf serves again once the spoon reads empty")
         elif turned is False:
-            self._mended("spoon", f"shelf {shelf}: the spoon reads empty again")
-
-    def _fault(self, reason: str, text: str) -> None:
-        with self._state_lock:
-            self._faults[reason] = text
-            self.raise_fault(DEVICE_FAULT, "; ".join(self._faults.values()))
-
-    def _mended(self, reason: str, text: str) -> None:
-        """One reason for the FAULT is gone; the shelf serves again once none is left."""
-        with self._state_lock:
-            if self._faults.pop(reason, None) is None:
-                return
-            if self._faults:
-                self.get_logger().info(text)
-                self.raise_fault(DEVICE_FAULT, "; ".join(self._faults.values()))
-            else:
-                self.clear_fault(f"{text}; back in service")
+            self.clear_fault("spoon", f"shelf {shelf}: the spoon reads empty again")
 
     def diagnostic_values(self):
         values = {"shelf": str(self.param("shelf")), "controller": self._param_str("controller")}
@@ -236,7 +218,7 @@ class ShelfWeigherNode(DeviceNode):
                 # Out of service until homed again; the platform's telemetry says "not homed"
                 # meanwhile, which keeps the lift from leaving (lift_node).
                 self.homed = False
-                self._fault("platform", outcome.error_msg)
+                self.raise_fault("platform", DEVICE_FAULT, outcome.error_msg)
         result = Result(error_code=outcome.error_code, error_msg=outcome.error_msg,
                         measured_g=outcome.measured_g, discharge_time_s=outcome.discharge_time_s,
                         fine_from_s=outcome.fine_from_s,

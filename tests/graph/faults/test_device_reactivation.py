@@ -30,7 +30,7 @@ def test_a_device_whose_activation_failed_is_ready_once_activated_again(lift):
 def test_a_fault_raised_for_another_reason_outlives_a_reactivation(lift):
     assert lift.trigger_configure() == TransitionCallbackReturn.SUCCESS
     assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
-    lift.raise_fault(50, "bowl missing from the lift")
+    lift.raise_fault("bowl", 50, "bowl missing from the lift")
     assert lift.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
     assert lift.trigger_activate() == TransitionCallbackReturn.SUCCESS
     assert lift.state == DeviceStatus.FAULT and lift.last_error == "bowl missing from the lift"
