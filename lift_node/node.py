@@ -49,7 +49,7 @@ class LiftNode(DeviceNode):
         self._declare("platform_wait_s", 60.0, "wait at activation for every shelf's platform to be seen "
                       "retracted before the lift reports (FAULT) why it does not home, wall seconds")
         self.schedule = LiftSchedule(self._platform_in, self.param("hold_timeout_s"))
-        self._platforms: dict[int, AxisState] = {}  # shelf -> its platform's latest telemetry
+        self._platforms: dict[int, AxisState] = {}  # shelf -> its platform's latest state
         self._kept_by: int | None = None  # a shelf past its hold whose platform is not seen in
         self._motion = threading.Lock()
         self._position_mm = 0.0

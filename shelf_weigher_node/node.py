@@ -215,7 +215,7 @@ class ShelfWeigherNode(DeviceNode):
             finally:
                 self.set_busy(False)
             if not outcome.platform_in:
-                # Out of service until homed again; the platform's telemetry says "not homed"
+                # Out of service until homed again; its platform state says "not homed"
                 # meanwhile, which keeps the lift from leaving (lift_node).
                 self.homed = False
                 self.raise_fault("platform", DEVICE_FAULT, outcome.error_msg)

@@ -153,7 +153,7 @@ class DispenseSequence:
             out.platform_in = step.make_safe()
             if not out.platform_in:
                 # The lift stays with this shelf, so that it does not drive the bowl into the
-                # platform; its own check of the platform's telemetry keeps it there too.
+                # platform; its own check of the platform state (shelf_N/platform) keeps it there too.
                 out.error_msg += (f"; the platform of shelf {self.shelf} may still be out"
                                   + (", over the lift, which stays here" if step.holding_bowl else "")
                                   + f": home shelf {self.shelf} (deactivate and activate it) once it is clear")
