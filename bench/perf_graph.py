@@ -18,7 +18,7 @@ import time
 
 from dispense_msgs.srv import InjectFault
 from dispense_tools.demo import to_message
-from dispense_tools.launcher import Launcher, cell_with_client
+from dispense_tools.launcher import RECORDER_LABEL, SIM_LABEL, Launcher, cell_with_client
 from tests.graph.cell_client import FINAL, CellClient
 from tests.ros_graph import fresh_domain_id
 
@@ -43,9 +43,9 @@ class BenchLauncher(Launcher):
         module = argv[2] if len(argv) > 2 and argv[1] == "-m" else ""
         if self.trace_log is not None and module in traced:
             argv = [argv[0], "-m", "bench.perf_trace", traced[module], "--trace-log", str(self.trace_log), *argv[3:]]
-        elif label == "sim_hardware":
+        elif label == SIM_LABEL:
             argv = _swap(argv, "sim_hardware.host_node", "bench.perf_host") + ["--frame-log", str(self.frame_log)]
-        elif label == "recorder":
+        elif label == RECORDER_LABEL:
             argv = _swap(argv, "dispense_tools.recorder", "bench.perf_recorder") + ["--disk-log", str(self.disk_log)]
         return super()._spawn(label, argv)
 

@@ -155,7 +155,7 @@ def main(argv=None) -> int:
     print(f"demo: starting the example cell on simulated hardware at {args.rate:g}x real time "
           f"(seed {args.seed}); logs in {out / 'logs'}")
     wall0 = time.monotonic()
-    client, finished = None, False
+    client, finished, interrupted = None, False, False
     try:
         make_client = functools.partial(DemoClient, operator_key=key, operator_id=keys.signer_id)
         with cell_with_client(launcher, make_client, listeners=2) as client:  # the bag must hold the orders
@@ -173,10 +173,14 @@ def main(argv=None) -> int:
             finished = client.finished(ids)
     except LaunchError as exc:
         print(f"demo: {exc}", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP: the cell is stopped by now
+        print(f"\ndemo: interrupted ({exc or 'Ctrl-C'}); the cell is stopped; what was dispensed follows",
+              file=sys.stderr)
+        interrupted = True
     wall = time.monotonic() - wall0
     if client is None:  # the cell did not come up: nothing was dispensed
-        print("demo: FAILED")
-        return 1
+        print("demo: INTERRUPTED" if interrupted else "demo: FAILED")
+        return 130 if interrupted else 1
 
     rows, bad = dose_table(client)
     print()
@@ -198,6 +202,9 @@ def main(argv=None) -> int:
     print(f"bag: {bag} ({sum(counts.values())} messages, {counts.get('/dose_records', 0)} dose records)")
     ok = finished and bad == 0 and bag_ok and len(rows) > 0 and all(
         s.state == 4 for s in client.status.values())
+    if interrupted:
+        print("demo: INTERRUPTED")
+        return 130
     print("demo: PASSED" if ok else "demo: FAILED")
     return 0 if ok else 1
 

@@ -3,8 +3,8 @@
 ROS 2 launch is the usual tool for this; this launcher needs nothing but Python so it also
 runs where launch is not installed. It reads a cell file (config/example_cell.yaml), starts the
 simulated hardware first when the cell is simulated (its firmware models on pseudo-terminals),
-then one process per device node, the master and the recorder, and stops them all in reverse
-order on Ctrl-C, SIGTERM or SIGHUP, the recorder last.
+then one process per device node, the master and the recorder, and stops them on Ctrl-C,
+SIGTERM or SIGHUP: the nodes, then the simulated hardware, the recorder last.
 
     python -m dispense_tools.launcher --config config/example_cell.yaml [--rate 30] [--bag runs/x]
 
@@ -28,6 +28,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # Fast DDS settings for every process of the cell (config/fastdds.xml says why); a file the
 # caller names in the variable wins.
 FASTDDS_PROFILES = ROOT / "config" / "fastdds.xml"
+SIM_LABEL, RECORDER_LABEL = "sim_hardware", "recorder"
 
 
 class LaunchError(RuntimeError):
@@ -101,7 +102,7 @@ class Launcher:
         for node in self.cell["nodes"]:
             self._start_node(node)
         if self.bag:
-            self._spawn("recorder", [sys.executable, "-m", "dispense_tools.recorder", "-o", self.bag])
+            self._spawn(RECORDER_LABEL, [sys.executable, "-m", "dispense_tools.recorder", "-o", self.bag])
 
     def _start_sim(self, sim: dict, timeout_s: float) -> None:
         ports_file = self.run_dir / "ports.json"
@@ -111,12 +112,12 @@ class Launcher:
                 "--ports-file", str(ports_file),
                 "--rate", str(self.rate if self.rate is not None else sim.get("rate", 1.0)),
                 "--seed", str(self.seed if self.seed is not None else sim.get("seed", 1))]
-        proc = self._spawn("sim_hardware", argv)
+        proc = self._spawn(SIM_LABEL, argv)
         deadline = time.monotonic() + timeout_s
         while not ports_file.exists():
             if proc.poll() is not None:
                 raise LaunchError(f"simulated hardware exited with code {proc.returncode}; "
-                                  f"see {self.run_dir / 'sim_hardware.log'}")
+                                  f"see {self.log_path(SIM_LABEL)}")
             if time.monotonic() > deadline:
                 raise LaunchError(f"simulated hardware published no ports within {timeout_s:.0f} s")
             time.sleep(0.05)
@@ -159,18 +160,18 @@ class Launcher:
         return "\n".join(parts)
 
     def stop(self, grace_s: float = 10.0) -> None:
-        # A second Ctrl-C must not abandon children half-stopped (for as long as this runs).
-        main = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-        try:
-            # The recorder last: what the others publish as they stop (a dose stopped half-way,
-            # its record, the prescription's status) belongs in the bag.
-            self._terminate([p for p in reversed(self.procs) if p[0] != "recorder"], grace_s)
-            self._terminate([p for p in self.procs if p[0] == "recorder"], grace_s)
+        # A second Ctrl-C, or a SIGTERM after it, must not abandon children half-stopped.
+        with _stop_signals(signal.SIG_IGN):
+            # The nodes first, while the simulated hardware still answers: a device node stopping
+            # makes its mechanism safe (a goal stopped, a drawer closed), as it would with a real
+            # controller, which does not go away with the software. The recorder last: what the
+            # others publish as they stop (a dose stopped half-way, its record, the
+            # prescription's status) belongs in the bag.
+            last = (SIM_LABEL, RECORDER_LABEL)
+            self._terminate([p for p in reversed(self.procs) if p[0] not in last], grace_s)
+            for label in last:
+                self._terminate([p for p in self.procs if p[0] == label], grace_s)
             self.procs.clear()
-        finally:
-            if main:
-                signal.signal(signal.SIGINT, previous)
 
     @staticmethod
     def _terminate(procs, grace_s: float) -> None:
@@ -192,13 +193,41 @@ class Launcher:
                 proc.wait(timeout=5)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def _stop_signals(handler):
+    """Handle Ctrl-C, SIGTERM and SIGHUP with `handler` while the block runs. A signal this
+    process was given ignored stays ignored (a background job's SIGINT), and signal handlers
+    belong to the main thread: elsewhere the block runs with them as they are."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS
+                if signal.getsignal(sig) is not signal.SIG_IGN}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 @contextlib.contextmanager
 def cell_with_client(launcher: Launcher, make_client, listeners: int = 1, domain_id: int | None = None):
     """Start the launcher's cell and a client node of this process, spun in a thread; yield the
     client once `listeners` subscribers (the master, and the recorder when there is one) take
     its `pub`, so nothing it publishes is missed; stop both afterwards. `make_client(context)`
     builds the node on its own rclpy context. With `domain_id` the cell and the client run on
-    that ROS domain with localhost discovery; without, on the caller's."""
+    that ROS domain with localhost discovery; without, on the caller's.
+
+    SIGTERM and SIGHUP raise KeyboardInterrupt meanwhile, as Ctrl-C does, so the cell is stopped
+    on the way out whichever ends the caller: its nodes run in sessions of their own and would
+    otherwise outlive it (`timeout 60 make demo` left the whole cell running)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -214,11 +243,12 @@ def cell_with_client(launcher: Launcher, make_client, listeners: int = 1, domain
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
-        launcher.start()
-        deadline = time.monotonic() + 60
-        while client.pub.get_subscription_count() < listeners and time.monotonic() < deadline:
-            time.sleep(0.05)
-        yield client
+        with _stop_signals(_interrupt):
+            launcher.start()
+            deadline = time.monotonic() + 60
+            while client.pub.get_subscription_count() < listeners and time.monotonic() < deadline:
+                time.sleep(0.05)
+            yield client
     finally:
         launcher.stop()
         executor.shutdown()
@@ -252,32 +282,28 @@ def main(argv: list[str] | None = None) -> int:
     # SIGHUP too: closing the terminal of `make sim` must not leave the nodes (own sessions)
     # running with their serial ports open. Ctrl-C only asks to stop as well: raised as
     # KeyboardInterrupt, a second one pressed at once would cut the stop short on its way in and
-    # leave every node running. (A background job keeps its SIGINT ignored.)
-    stop_signals = [signal.SIGTERM, signal.SIGHUP]
-    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-        stop_signals.append(signal.SIGINT)
-    for sig in stop_signals:
-        signal.signal(sig, lambda *_: stopping.append(True))
-    try:
-        launcher.start()
-        print(f"launcher: cell '{cell.get('name', '?')}' up on ROS_DOMAIN_ID="
-              f"{os.environ.get('ROS_DOMAIN_ID', '0')}; logs in {args.run_dir}; Ctrl-C stops it",
-              flush=True)
-        while not stopping:
-            dead = launcher.check()
-            if dead:
-                print(f"launcher: process exited: {', '.join(dead)}; stopping the cell",
-                      file=sys.stderr)
-                return_code = 1
-                break
-            time.sleep(0.2)
-        else:
-            return_code = 0
-    except LaunchError as exc:
-        print(f"launcher: {exc}", file=sys.stderr)
-        return_code = 1
-    finally:
-        launcher.stop()
+    # leave every node running.
+    with _stop_signals(lambda *_: stopping.append(True)):
+        try:
+            launcher.start()
+            print(f"launcher: cell '{cell.get('name', '?')}' up on ROS_DOMAIN_ID="
+                  f"{os.environ.get('ROS_DOMAIN_ID', '0')}; logs in {args.run_dir}; Ctrl-C stops it",
+                  flush=True)
+            while not stopping:
+                dead = launcher.check()
+                if dead:
+                    print(f"launcher: process exited: {', '.join(dead)}; stopping the cell",
+                          file=sys.stderr)
+                    return_code = 1
+                    break
+                time.sleep(0.2)
+            else:
+                return_code = 0
+        except LaunchError as exc:
+            print(f"launcher: {exc}", file=sys.stderr)
+            return_code = 1
+        finally:
+            launcher.stop()
     print("launcher: cell stopped", flush=True)
     return return_code
 
