@@ -1,13 +1,15 @@
-"""A stand-in for the technician who takes each finished bowl off a powder cell's lift.
+"""A stand-in for the technician who takes each finished bowl off a powder cell's lift, and each
+finished set of packets off a herb cell's turntable.
 
-The master starts a powder cell's next granule prescription only once someone has confirmed
-that the last one's bowl was taken away (master_node/dispatcher.py). On the simulated cell the
-demo, the graph tests and the benchmarks have no technician, so this confirms every bowl the
-master says waits, at once, over the same service a technician's `dispense exchange-bowl`
-calls. A bowl waits from the final status that says `bowl ready`, and again whenever a
-prescription says it waits for it (WAITING_FOR_BOWL names it as its `item`; a restarted master
-says so too). A request with no answer is sent again after RETRY_S: the master may have
-restarted in between. No callback blocks: the calls are asynchronous.
+The master starts a cell's next prescription only once someone has confirmed that the last
+one's bowl (packets) was taken away (master_node/dispatcher.py). On the simulated cell the
+demo, the graph tests and the benchmarks have no technician, so this confirms every bowl and
+every set of packets the master says waits, at once, over the same service a technician's
+`dispense exchange-bowl` calls. One waits from the final status that says `bowl ready`
+(`packets ready`), and again whenever a prescription says it waits for it (WAITING_FOR_BOWL,
+WAITING_FOR_PACKETS name it as its `item`; a restarted master says so too). A request with no
+answer is sent again after RETRY_S: the master may have restarted in between. No callback
+blocks: the calls are asynchronous.
 """
 import time
 import uuid
@@ -15,7 +17,7 @@ import uuid
 from dispense_common import signing
 from dispense_msgs.msg import PrescriptionStatus
 from dispense_msgs.srv import ExchangeBowl
-from master_node.dispatcher import BOWL_READY
+from master_node.dispatcher import READY, WAITING_FOR
 
 RETRY_S = 5.0
 
@@ -36,9 +38,10 @@ class BowlOperator:
 
     def on_status(self, msg: PrescriptionStatus) -> None:
         """Feed every /prescription_status message here."""
-        if msg.state in (PrescriptionStatus.DONE, PrescriptionStatus.FAILED) and BOWL_READY in msg.reason:
+        if msg.state in (PrescriptionStatus.DONE, PrescriptionStatus.FAILED) \
+                and any(ready in msg.reason for ready in READY.values()):
             bowl = (msg.cell, msg.prescription_id)
-        elif msg.code == "WAITING_FOR_BOWL" and msg.item:
+        elif msg.code in WAITING_FOR.values() and msg.item:
             bowl = (msg.cell, msg.item)
         else:
             return

@@ -530,9 +530,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
 
     p = command("exchange-bowl", cmd_exchange_bowl, "confirm that a finished prescription's bowl was taken "
-                "off a powder cell's lift and a clean one put in its place")
-    p.add_argument("cell", help="the powder cell, e.g. powder")
-    p.add_argument("prescription_id", help="whose bowl was taken away (as on its label)")
+                "off a powder cell's lift and a clean one put in its place, or its packets off a herb "
+                "cell's turntable and empty ones put in their place")
+    p.add_argument("cell", help="the cell, e.g. powder or herb")
+    p.add_argument("prescription_id", help="whose bowl (packets) was taken away (as on its label)")
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
 

@@ -11,10 +11,13 @@ sent: the prescription as received, its planned doses, each dispatch, each resul
 A powder cell has one mixing bowl, which the lift brings to each shelf in turn, so granule
 prescriptions take a cell's shelves one at a time, in the order they came: a shelf is not sent
 the next prescription's dose while the bowl still waits for one of the current prescription's.
-A granule prescription's bowl is its own from its first dose sent to a shelf. Once the
-prescription has ended, the bowl must be taken off the lift and a clean one put in its place
-before the cell's next granule prescription begins: an operator confirms that exchange
-(`exchange_bowl`). The ledger keeps each bowl's use, so a restart does not forget a full bowl.
+A prescription's bowl is its own from its first dose sent to a shelf. Once the prescription has
+ended, the bowl must be taken off the lift and a clean one put in its place before the cell's
+next prescription begins: an operator confirms that exchange (`exchange_bowl`). A herb cell's
+packets on the turntable are a raw-herb prescription's in the same way: they are taken off, and
+empty ones put in their place, before the next one begins (its packets would go into the same
+holders), and the same confirmation says so. The ledger keeps each bowl's and each set of
+packets' use, so a restart does not forget a full one.
 
 A pharmacy may have several cells. Each prescription goes whole to one cell: of the online cells
 that hold all of it, the one with the least work queued. A cell taken offline takes no new
@@ -41,8 +44,12 @@ from master_node.validation import MAX_ID_LENGTH, Prescription, validate
 
 # PrescriptionStatus.msg states.
 QUEUED, ACCEPTED, REJECTED, IN_PROGRESS, DONE, FAILED = range(6)
-# How a final status begins to tell that the prescription's bowl waits to be taken away.
-BOWL_READY = "bowl ready"
+# What a prescription's doses go into, per kind: a powder cell's mixing bowl on its lift, a herb
+# cell's packets on its turntable. A final status that says READY[kind] tells that they wait to
+# be taken away; a prescription that waits for them meanwhile has the code WAITING_FOR[kind].
+RECEPTACLE = {"granules": "bowl", "raw_herbs": "packets"}
+READY = {"granules": "bowl ready", "raw_herbs": "packets ready"}
+WAITING_FOR = {"granules": "WAITING_FOR_BOWL", "raw_herbs": "WAITING_FOR_PACKETS"}
 _LEDGER_STATE = {ACCEPTED: "accepted", REJECTED: "rejected", IN_PROGRESS: "in_progress",
                  DONE: "done", FAILED: "failed"}
 
@@ -86,7 +93,7 @@ class Backlog:
     in_flight: set[str]  # queues whose device has a dose now
     out_of_service: dict[str, str]  # queue -> why its device cannot serve
     offline_cells: list[str]
-    bowls_waiting: dict[str, str] = dataclasses.field(default_factory=dict)  # cell -> whose bowl is full
+    bowls_waiting: dict[str, str] = dataclasses.field(default_factory=dict)  # cell -> whose bowl (packets) waits
 
 
 @dataclasses.dataclass
@@ -123,7 +130,8 @@ class Dispatcher:
         self._sent_before_restart: set[str] = set()  # dose ids a device may have begun unrecorded
         self._offline_cells: set[str] = set()
         self._queue_cell = {box.queue: box.cell for box in formulary.containers()}
-        # Off only where something outside the cell takes each bowl away on its own.
+        self._cell_kind = {box.cell: box.form for box in formulary.containers()}
+        # Off only where something outside the cell takes each bowl (packets) away on its own.
         self.confirm_bowl_exchange = confirm_bowl_exchange
         self._full_bowls: dict[str, str] = ledger.bowls_waiting() if confirm_bowl_exchange else {}
         self._bowls_begun: set[str] = set()  # prescriptions whose bowl use this master has written
@@ -252,8 +260,8 @@ class Dispatcher:
 
     # -- cells --------------------------------------------------------------------------
     def cell_load(self, cell: str) -> float | None:
-        """Doses a cell still owes, or None while it is offline. A full bowl waiting to be taken
-        away counts as one dose more, so an idle cell with a clean bowl goes first. A cell with a
+        """Doses a cell still owes, or None while it is offline. A full bowl (or packets) waiting
+        to be taken away counts as one dose more, so an idle cell with a clean one goes first. A cell with a
         device out of service ranks behind every healthy one, so it gets work only no other cell
         can take."""
         if cell in self._offline_cells:
@@ -343,14 +351,13 @@ class Dispatcher:
 
     # -- devices ------------------------------------------------------------------------
     def _bowl_holders(self) -> dict[str, str]:
-        """Per powder cell, the granule prescription its bowl is for: the first to come that
-        still owes it a dose. Every shelf queue holds a cell's prescriptions in that same order
-        (a moved one goes to the back of both), so the holder's doses are never stuck behind
-        another prescription's."""
+        """Per cell, the prescription its bowl (packets) is for: the first to come that still
+        owes it a dose. Every queue holds a cell's prescriptions in that same order (a moved one
+        goes to the back of all), so the holder's doses are never stuck behind another
+        prescription's."""
         owing: dict[str, str] = {}  # prescription -> cell
         for goal in self._owed():
-            if goal.kind == "granules":
-                owing[goal.prescription_id] = goal.cell
+            owing[goal.prescription_id] = goal.cell
         holders: dict[str, str] = {}
         for pid in self._orders:
             cell = owing.get(pid)
@@ -374,11 +381,11 @@ class Dispatcher:
         for queue, goals in self._queues.items():
             if queue in self._in_flight or not goals:
                 continue
-            if goals[0].kind == "granules" and goals[0].prescription_id != holders.get(goals[0].cell):
-                continue  # the bowl is another prescription's
-            if goals[0].kind == "granules" and goals[0].cell in self._full_bowls:
+            if goals[0].prescription_id != holders.get(goals[0].cell):
+                continue  # the bowl (packets) is another prescription's
+            if goals[0].cell in self._full_bowls:
                 self._tell_bowl_wait(goals[0])
-                continue  # the last prescription's bowl is still on the lift
+                continue  # the last prescription's bowl (packets) is still on the cell
             if goals[0].cell in self._offline_cells and not self._started(goals[0].prescription_id):
                 continue  # an offline cell begins nothing new
             goal = goals.popleft()
@@ -387,8 +394,7 @@ class Dispatcher:
             elif self.ledger.dose_state(goal.dose_id) != "dispatched":
                 continue  # finished already
             self._in_flight[queue] = goal
-            if goal.kind == "granules" and self.confirm_bowl_exchange \
-                    and goal.prescription_id not in self._bowls_begun:
+            if self.confirm_bowl_exchange and goal.prescription_id not in self._bowls_begun:
                 self.ledger.bowl_begun(goal.cell, goal.prescription_id)
                 self._bowls_begun.add(goal.prescription_id)
             self.send_goal(goal)
@@ -537,22 +543,27 @@ class Dispatcher:
 
     def exchange_bowl(self, cell: str, prescription_id: str, operator_id: str) -> str:
         """An operator has taken `prescription_id`'s bowl off `cell`'s lift and put a clean one
-        in its place: the cell's next granule prescription may begin. Raises ValueError, naming
-        the bowl that is waiting, when that is not the bowl the cell waits to have taken."""
+        in its place (a herb cell: its packets off the turntable, empty ones in their place): the
+        cell's next prescription may begin. Raises ValueError, naming the prescription whose bowl
+        (packets) waits, when that is not the one the cell waits to have taken."""
+        what = RECEPTACLE.get(self._cell_kind.get(cell), "bowl")
+        s = "" if what == "packets" else "s"  # "the bowl holds", "the packets hold"
         if not operator_id.strip():
-            raise ValueError("name the operator who took the bowl away (operator_id)")
+            raise ValueError(f"name the operator who took the {what} away (operator_id)")
         with self._lock, self._one_commit():
             waiting = self._full_bowls.get(cell)
             if waiting is None:
                 held = ", ".join(f"{c}: {p}" for c, p in sorted(self._full_bowls.items())) or "none"
-                raise ValueError(f"no bowl waits to be taken off cell {cell!r} (bowls waiting: {held})")
+                raise ValueError(f"no {what} wait{s} to be taken off cell {cell!r} (waiting: {held})")
             if waiting != prescription_id:
-                raise ValueError(f"the bowl on cell {cell!r} holds {waiting!r}, not {prescription_id!r}: "
-                                 "check the label of the bowl taken away")
+                raise ValueError(f"the {what} on cell {cell!r} hold{s} {waiting!r}, not {prescription_id!r}: "
+                                 f"check the label of the {what} taken away")
             if not self.ledger.bowl_exchanged(cell, prescription_id, operator_id):
-                raise ValueError(f"the ledger has no bowl of {prescription_id!r} waiting on cell {cell!r}")
+                raise ValueError(f"the ledger has no {what} of {prescription_id!r} waiting on cell {cell!r}")
             self._full_bowls = self.ledger.bowls_waiting()
             self._pump()
+            if what == "packets":
+                return f"packets of {prescription_id} taken off cell {cell!r}; empty packets are on the turntable"
             return f"bowl of {prescription_id} taken off cell {cell!r}; a clean bowl is on the lift"
 
     def bowls_waiting(self) -> dict[str, str]:
@@ -560,28 +571,37 @@ class Dispatcher:
             return dict(self._full_bowls)
 
     def _bowl_full(self, order: _Order) -> str:
-        """A granule order has ended: its bowl, if a dose of it went to a cell, waits to be taken
-        away. What to tell the operator ("" if nothing)."""
-        if order.kind != "granules" or not self.confirm_bowl_exchange:
+        """An order has ended: its bowl (packets), if a dose of it went to a cell, waits to be
+        taken away. What to tell the operator ("" if nothing)."""
+        if not self.confirm_bowl_exchange:
             return ""
         cell = self.ledger.bowl_ready(order.prescription_id)
         if cell is None:
-            return ""  # nothing of it went to a shelf: the bowl on the lift is as it was
+            return ""  # nothing of it went to a device: the cell's bowl (packets) is as it was
         self._full_bowls.setdefault(cell, order.prescription_id)
-        return (f"{BOWL_READY}: take it off the lift of cell {cell!r}, put a clean one in its place "
-                f"and confirm (exchange_bowl {cell} {order.prescription_id})")
+        confirm = f"confirm (exchange_bowl {cell} {order.prescription_id})"
+        if self._cell_kind.get(cell) == "raw_herbs":
+            return (f"{READY['raw_herbs']}: take its packets off the turntable of cell {cell!r}, put empty "
+                    f"ones in their place and {confirm}")
+        return f"{READY['granules']}: take it off the lift of cell {cell!r}, put a clean one in its place and {confirm}"
 
     def _tell_bowl_wait(self, goal: Goal) -> None:
-        """Once per prescription and cell: it waits for the bowl on the lift, which `item` names."""
+        """Once per prescription and cell: it waits for the bowl (packets) of the prescription
+        that `item` names to be taken away."""
         if (goal.prescription_id, goal.cell) in self._told_bowl_wait:
             return
         self._told_bowl_wait.add((goal.prescription_id, goal.cell))
         order = self._orders[goal.prescription_id]
         waiting = self._full_bowls[goal.cell]
-        self.publish_status(StatusUpdate(
-            goal.prescription_id, ACCEPTED, "WAITING_FOR_BOWL",
-            f"waits for the bowl of {waiting} to be taken off cell {goal.cell!r} and a clean one put "
-            f"on the lift (exchange_bowl {goal.cell} {waiting})", waiting, order.done, order.total, goal.cell))
+        confirm = f"(exchange_bowl {goal.cell} {waiting})"
+        if goal.kind == "raw_herbs":
+            why = (f"waits for the packets of {waiting} to be taken off the turntable of cell {goal.cell!r} and "
+                   f"empty ones put in their place {confirm}")
+        else:
+            why = (f"waits for the bowl of {waiting} to be taken off cell {goal.cell!r} and a clean one put "
+                   f"on the lift {confirm}")
+        self.publish_status(StatusUpdate(goal.prescription_id, ACCEPTED, WAITING_FOR[goal.kind], why, waiting,
+                                         order.done, order.total, goal.cell))
 
     def _drop_remaining(self, failed: Goal) -> None:
         """A failed dose stops the rest of its item (same medicine, same container): later

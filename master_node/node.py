@@ -66,7 +66,7 @@ def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog,
             value += f"; out of service: {backlog.out_of_service[queue]}"
         values[f"queue {queue}"] = value
     values["offline cells"] = ", ".join(backlog.offline_cells) or "none"
-    values["bowls to take away"] = ", ".join(f"{cell}: {pid}" for cell, pid in sorted(backlog.bowls_waiting.items())) \
+    values["bowls and packets to take away"] = ", ".join(f"{cell}: {pid}" for cell, pid in sorted(backlog.bowls_waiting.items())) \
         or "none"
     return diagnostics.Status(level, message, values)
 
@@ -95,8 +95,9 @@ class MasterNode(Node):
                       "accept only prescriptions signed by a trusted key (off only on a simulated cell)")
         self._declare("trusted_keys", "config/keys/trusted", "folder or YAML of trusted public keys")
         self._declare("confirm_bowl_exchange", True,
-                      "a powder cell's next granule prescription waits until an operator confirms (exchange_bowl) "
-                      "that the last one's bowl was taken off the lift; off only where a conveyor takes each bowl")
+                      "a cell's next prescription waits until an operator confirms (exchange_bowl) that the last "
+                      "one's bowl was taken off the lift (a herb cell: its packets off the turntable); off only "
+                      "where a conveyor takes each bowl and each set of packets away")
 
         state_dir = pathlib.Path(self._param("state_dir"))
         state_dir.mkdir(parents=True, exist_ok=True)

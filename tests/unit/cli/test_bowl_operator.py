@@ -1,5 +1,6 @@
 """The simulated cell's stand-in technician (dispense_tools/bowl_operator.py) over a fake node:
-it confirms each bowl the master says waits, once, and again only when no answer came."""
+it confirms each bowl (each set of packets) the master says waits, once, and again only when no
+answer came."""
 from dispense_msgs.msg import PrescriptionStatus
 from dispense_msgs.srv import ExchangeBowl
 from dispense_tools.bowl_operator import RETRY_S, BowlOperator
@@ -53,7 +54,7 @@ def test_a_ready_bowl_is_confirmed_once_however_often_its_status_comes():
     operator.on_status(READY)
     operator.on_status(READY)  # a latched status delivered again
     operator.on_status(status("RX-1", PrescriptionStatus.IN_PROGRESS))
-    operator.on_status(status("RX-2", PrescriptionStatus.DONE))  # no bowl (raw herbs)
+    operator.on_status(status("RX-2", PrescriptionStatus.DONE))  # nothing of it went to a cell
     [(request, future)] = node.requests
     assert (request.cell, request.prescription_id, request.operator_id) == ("powder", "RX-1", "sim-operator")
     answer(future)
@@ -79,3 +80,13 @@ def test_a_request_with_no_answer_is_sent_again_and_a_waiting_prescription_names
     now[0] += 2 * RETRY_S
     operator.retry()
     assert len(node.requests) == 2, "a refusal is an answer: asking again would not change it"
+
+
+def test_a_herb_cell_s_packets_are_confirmed_as_a_bowl_is():
+    node = FakeNode()
+    operator = BowlOperator(node)
+    operator.on_status(status("RX-H1", PrescriptionStatus.DONE, "packets ready: take its packets off the "
+                              "turntable of cell 'herb', ...", cell="herb"))
+    operator.on_status(status("RX-H3", PrescriptionStatus.ACCEPTED, "waits for the packets of RX-H2 ...",
+                              code="WAITING_FOR_PACKETS", item="RX-H2", cell="herb"))
+    assert [(r.cell, r.prescription_id) for r, _ in node.requests] == [("herb", "RX-H1"), ("herb", "RX-H2")]

@@ -207,16 +207,39 @@ def test_a_failed_prescription_leaves_its_bowl_to_be_taken_away_too(stores):
     assert d.bowls_waiting() == {"powder": "RX-G1"}
 
 
-def test_raw_herb_packets_need_no_bowl_exchange(stores):
+def test_raw_herb_prescriptions_take_the_turntable_s_packets_in_turn(stores):
+    """The next order's packets go into the same holders: two patients' herbs in one packet."""
     formulary, ledger = stores
     cell = FakeCell()
     d = cell.dispatcher(formulary, ledger)
-    herbs = {"id": "RX-H1", "kind": "raw_herbs", "doses": 1, "prescriber": "Dr Lin",
+    herbs = {"id": "RX-H1", "kind": "raw_herbs", "doses": 2, "prescriber": "Dr Lin",
              "items": [{"medicine": "Chinese Angelica", "amount": 9.0, "unit": "g"}]}
     finish_one(cell, d, herbs)
-    assert cell.statuses[-1].state == DONE and d.bowls_waiting() == {}
+    done = cell.statuses[-1]
+    assert done.state == DONE and done.reason.startswith("packets ready: take its packets off the turntable")
+    assert "exchange_bowl herb RX-H1" in done.reason and d.bowls_waiting() == {"herb": "RX-H1"}
     d.submit({**herbs, "id": "RX-H2"})
+    assert not cell.sent, "RX-H2 went into RX-H1's packets"
+    waiting = cell.statuses[-1]
+    assert (waiting.code, waiting.item, waiting.cell) == ("WAITING_FOR_PACKETS", "RX-H1", "herb")
+    assert "packets of RX-H1 to be taken off the turntable of cell 'herb'" in waiting.reason
+    with pytest.raises(ValueError, match="the packets on cell 'herb' hold 'RX-H1', not 'RX-H2'"):
+        d.exchange_bowl("herb", "RX-H2", "tech-7")
+    assert d.exchange_bowl("herb", "RX-H1", "tech-7") == \
+        "packets of RX-H1 taken off cell 'herb'; empty packets are on the turntable"
     assert {g.prescription_id for g in cell.sent} == {"RX-H2"}
+    answer_all(cell, d)
+    assert d.bowls_waiting() == {"herb": "RX-H2"}
+
+
+def test_a_herb_order_and_a_granule_order_do_not_wait_for_each_other(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    finish_one(cell, d, {"id": "RX-H1", "kind": "raw_herbs", "doses": 1, "prescriber": "Dr Lin",
+                         "items": [{"medicine": "Chinese Angelica", "amount": 9.0, "unit": "g"}]})
+    d.submit({**GRANULES, "doses": 1})
+    assert {g.prescription_id for g in cell.sent} == {"RX-G1"}, "the powder cell waited for the herb cell's packets"
 
 
 def test_a_cell_without_confirmation_needs_no_exchange(stores):
