@@ -37,6 +37,10 @@ class LedgerError(Exception):
     """A change the dose life cycle does not allow, or a reference to an unknown row."""
 
 
+class DatabaseFileError(Exception):
+    """A database file that cannot be opened or is damaged; the message names it."""
+
+
 @dataclasses.dataclass
 class DoseRecord:
     """One weighed dose: the audit record (mirrors dispense_msgs/msg/DoseRecord.msg)."""
@@ -159,12 +163,20 @@ def open_database(path: str) -> sqlite3.Connection:
 
     Autocommit mode: writers open their own transactions with `transaction()`. The
     connection may be created in one thread and used in another, but by one at a time.
+    A file that is not a database, is damaged or cannot be opened raises DatabaseFileError
+    naming it (SQLite's own message does not say which file).
     """
-    db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-    db.row_factory = sqlite3.Row
-    db.execute("PRAGMA journal_mode=WAL")
-    db.execute("PRAGMA synchronous=FULL")
-    db.execute("PRAGMA foreign_keys=ON")
+    try:
+        db = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        db.row_factory = sqlite3.Row
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute("PRAGMA synchronous=FULL")
+        db.execute("PRAGMA foreign_keys=ON")
+    except sqlite3.DatabaseError as exc:
+        raise DatabaseFileError(
+            f"cannot use the database {path}: {exc}. If it is damaged, move it aside and restore it "
+            "from a backup (the device journals and the bags hold every dose too); if its folder is "
+            "read-only or the disk full, make room or choose a state_dir that can be written") from exc
     return db
 
 

@@ -31,6 +31,7 @@ double it.
 import contextlib
 import dataclasses
 import math
+import sqlite3
 import threading
 from collections import deque
 from typing import Callable
@@ -44,6 +45,7 @@ from master_node.validation import MAX_ID_LENGTH, Prescription, validate
 
 # PrescriptionStatus.msg states.
 QUEUED, ACCEPTED, REJECTED, IN_PROGRESS, DONE, FAILED = range(6)
+LEDGER_UNAVAILABLE = "LEDGER_UNAVAILABLE"  # PrescriptionStatus.code: the ledger could not record it
 # What a prescription's doses go into, per kind: a powder cell's mixing bowl on its lift, a herb
 # cell's packets on its turntable. A final status that says READY[kind] tells that they wait to
 # be taken away; a prescription that waits for them meanwhile has the code WAITING_FOR[kind].
@@ -162,8 +164,18 @@ class Dispatcher:
     # -- prescriptions ------------------------------------------------------------------
     def submit(self, raw) -> StatusUpdate:
         """Validate a received prescription and queue its doses, or reject it. The
-        prescription, its doses and the first dispatches are one ledger commit."""
-        with self._lock, self._one_commit():
+        prescription, its doses and the first dispatches are one ledger commit. A prescription
+        the ledger cannot take (locked by another program, disk full) is refused with
+        LEDGER_UNAVAILABLE, so that it is sent again rather than lost: the cell dispenses
+        nothing it has not recorded."""
+        with self._lock:
+            try:
+                return self._submit(raw)
+            except sqlite3.Error as exc:
+                return self._not_recorded(raw, exc)
+
+    def _submit(self, raw) -> StatusUpdate:
+        with self._one_commit():
             if self.authenticate is not None:
                 refusal = self.authenticate(raw)
                 if refusal is not None:
@@ -191,6 +203,27 @@ class Dispatcher:
             self._queue(goals)
             self._pump()
             return update
+
+    def _not_recorded(self, raw, exc: sqlite3.Error) -> StatusUpdate:
+        """The ledger rolled the prescription back; forget what memory holds of it too, which
+        leaves the order book as it was before (its goals were planned, maybe marked in flight,
+        but never sent: sending waits for the commit)."""
+        pid = raw.get("id") if isinstance(raw, dict) else getattr(raw, "id", "")
+        pid = pid if isinstance(pid, str) else ""
+        if pid and not self.ledger.holds(pid):
+            self._orders.pop(pid, None)
+            self._bowls_begun.discard(pid)
+            for goals in self._queues.values():
+                for goal in [g for g in goals if g.prescription_id == pid]:
+                    goals.remove(goal)
+            for queue in [q for q, g in self._in_flight.items() if g.prescription_id == pid]:
+                del self._in_flight[queue]
+        update = StatusUpdate(pid[:MAX_ID_LENGTH], REJECTED, LEDGER_UNAVAILABLE,
+                              f"the dose ledger could not record it ({exc}); nothing of it is dispensed: "
+                              "send it again once the ledger can be written (another program may hold "
+                              "it, or the disk may be full)")
+        self.publish_status(update)
+        return update
 
     def _remember_rejection(self, raw, prescription_id: str, update: StatusUpdate) -> None:
         """Keep rejected orders in the ledger too (an audit needs them), unless the id is

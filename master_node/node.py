@@ -18,8 +18,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from dispense_common import errors, signing
-from dispense_common.ledger import Ledger
+from dispense_common import errors, signing, state_lock
+from dispense_common.ledger import DatabaseFileError, Ledger
 from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
@@ -101,6 +101,7 @@ class MasterNode(Node):
 
         state_dir = pathlib.Path(self._param("state_dir"))
         state_dir.mkdir(parents=True, exist_ok=True)
+        self._state_lock = state_lock.hold(state_dir, "master")
         self.formulary = Formulary(str(state_dir / "formulary.sqlite"),
                                    data_dir=pathlib.Path(self._param("data_dir")))
         self.ledger = Ledger(str(state_dir / "ledger.sqlite"))
@@ -450,6 +451,7 @@ class MasterNode(Node):
     def destroy_node(self):
         self.formulary.close()
         self.ledger.close()
+        self._state_lock.close()
         super().destroy_node()
 
 
@@ -477,6 +479,9 @@ def main(args=None):
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (state_lock.StateDirInUse, DatabaseFileError) as exc:  # said plainly, not as a traceback
+        rclpy.logging.get_logger("master").fatal(str(exc))
+        raise SystemExit(1) from None
     finally:
         if node is not None:
             node.destroy_node()

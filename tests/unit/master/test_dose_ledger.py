@@ -8,7 +8,8 @@ import sys
 import pytest
 
 from dispense_common.ledger import (OUTCOME_CANCELLED, OUTCOME_FAILED, OUTCOME_OK,
-                                    OUTCOME_OUT_OF_TOLERANCE, DoseRecord, Ledger, LedgerError)
+                                    OUTCOME_OUT_OF_TOLERANCE, DatabaseFileError, DoseRecord, Ledger,
+                                    LedgerError)
 from master_node.planning import Goal, plan
 from master_node.validation import validate
 from tests.unit.master.rx_samples import yi_guan_jian
@@ -240,3 +241,21 @@ def test_a_rejected_prescription_may_come_again_and_its_rejections_are_kept(ledg
     assert ledger.prescription("RX-2")["state"] == "accepted"
     assert [(r["reason"], r["received"]["doses"]) for r in ledger.rejections("RX-2")] == [
         ("no stock", 9), ("still none", 9)]
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "unreadable folder"])
+def test_a_ledger_that_cannot_be_opened_names_its_file(tmp_path, damage):
+    """SQLite says 'file is not a database' or 'database disk image is malformed', not which."""
+    path = tmp_path / "ledger.sqlite"
+    ledger = Ledger(str(path))
+    for k in range(200):
+        ledger.add_prescription(f"RX-{k}", {"id": f"RX-{k}", "notes": "x" * 200}, state="accepted")
+    ledger.close()
+    if damage == "garbage":
+        path.write_bytes(b"not a ledger" * 1000)
+    elif damage == "truncated":
+        path.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
+    else:
+        path = tmp_path / "missing" / "ledger.sqlite"
+    with pytest.raises(DatabaseFileError, match=f"cannot use the database {path}: .*move it aside"):
+        Ledger(str(path))

@@ -387,3 +387,37 @@ def test_with_confirmation_off_bowls_left_waiting_in_the_ledger_do_not_stop_the_
                    confirm_bowl_exchange=False)
     d.submit(angelica("RX-B"))
     assert [g.prescription_id for g in plain.sent] == ["RX-B"]
+
+
+@pytest.mark.parametrize("fails_at", ["begin", "commit"])
+def test_a_prescription_the_ledger_cannot_record_is_refused_and_forgotten(stores, tmp_path, fails_at):
+    """Another program holding the ledger (an sqlite3 shell, a backup) made the master raise
+    out of its callback and exit, and the prescription was lost."""
+    import sqlite3
+
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    if fails_at == "begin":
+        ledger._db.execute("PRAGMA busy_timeout = 50")
+        other = sqlite3.connect(str(tmp_path / "ledger.sqlite"), isolation_level=None)
+        other.execute("BEGIN IMMEDIATE")
+    else:  # the last write of the one commit fails, after the order book has planned and marked it
+        real = ledger.dispatch
+
+        def full_disk(dose_id):
+            real(dose_id)
+            raise sqlite3.OperationalError("database or disk is full")
+        ledger.dispatch = full_disk
+    refused = d.submit(GRANULES)
+    assert (refused.prescription_id, refused.state, refused.code) == ("RX-G1", REJECTED, "LEDGER_UNAVAILABLE")
+    assert "send it again" in refused.reason and cell.statuses == [refused]
+    assert not cell.sent and not ledger.knows("RX-G1") and d.idle()
+    if fails_at == "begin":
+        other.execute("ROLLBACK")
+    else:
+        ledger.dispatch = real
+    accepted = d.submit(GRANULES)
+    assert accepted.state != REJECTED and {g.queue for g in cell.sent} == {"shelf_1", "shelf_2"}
+    answer_all(cell, d)
+    assert cell.statuses[-1].state == DONE and len(ledger.records("RX-G1")) == 3
