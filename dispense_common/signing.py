@@ -354,7 +354,9 @@ DEV_KEYS_DIR = pathlib.Path("runs/dev_keys")  # under runs/, which git ignores
 
 
 def ensure_dev_keys(directory: str | os.PathLike = DEV_KEYS_DIR, signer_id: str = "dev") -> DevKeys:
-    """A development key pair for the demo, made on first use and reused after."""
+    """A development key pair for the demo, made on first use and reused after. The trusted
+    public key always follows the private key: one made anew (the old one deleted) would
+    otherwise sign every demo order BAD_SIGNATURE under the old key."""
     directory = pathlib.Path(directory)
     private_path = directory / f"{signer_id}.pem"
     if not private_path.exists():
@@ -364,7 +366,7 @@ def ensure_dev_keys(directory: str | os.PathLike = DEV_KEYS_DIR, signer_id: str 
     trusted = directory / "trusted"
     trusted.mkdir(exist_ok=True)
     public_path = trusted / f"{signer_id}.pub"
-    if not public_path.exists():
-        public_path.write_text(public_key_text(load_private_key(private_path)) + "\n",
-                               encoding="ascii")
+    public = public_key_text(load_private_key(private_path)) + "\n"
+    if not public_path.exists() or public_path.read_text(encoding="ascii", errors="replace") != public:
+        public_path.write_text(public, encoding="ascii")
     return DevKeys(private_path, signer_id, trusted)

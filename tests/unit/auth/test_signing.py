@@ -272,6 +272,14 @@ def test_dev_keys_are_made_once(tmp_path):
     assert json.loads(signing.canonical(yi_guan_jian()))["v"] == signing.ENCODING_VERSION
 
 
+def test_a_dev_key_made_anew_is_the_one_trusted(tmp_path):
+    first = signing.ensure_dev_keys(tmp_path / "dev_keys")
+    first.private_key.unlink()  # a partial clean of runs/
+    again = signing.ensure_dev_keys(tmp_path / "dev_keys")
+    key = signing.load_private_key(again.private_key)
+    Verifier.from_path(again.trusted).verify(signing.signed(yi_guan_jian(), key, again.signer_id))
+
+
 hostile = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=12)
     | st.just(400).map(lambda digits: 10 ** digits),
