@@ -250,12 +250,15 @@ class Dispatcher:
         whose last dose was recorded just before the restart gets its final status now.
 
         The ledger and the formulary's stock are two databases: a master that stopped between
-        recording a dose and taking it off the stock takes it off now (the stock move is keyed
-        by dose id, so one already made is not made twice)."""
+        recording a dose and taking it off the stock takes it off now, and sets a container a
+        dose found empty to nothing (the stock moves are keyed by dose id, so one already made
+        is not made twice)."""
         with self._lock:
             for record in self.ledger.records():
                 if record.measured_g > 0:
                     self.formulary.decrement(record.container, record.measured_g, record.dose_id)
+                if record.error_code == errors.EMPTY:
+                    self._found_empty(record.container, record.dose_id)
             count = 0
             resumed = []
             open_orders = [(rx["id"], self.ledger.doses(rx["id"]))
@@ -540,9 +543,7 @@ class Dispatcher:
             if container.low and self.on_stock_low is not None:
                 self.on_stock_low(goal.container, left)
         if record.error_code == errors.EMPTY:
-            stock = self.formulary.stock(goal.container)
-            if stock > 0:  # the container is empty whatever the book said
-                self.formulary.decrement(goal.container, stock, goal.dose_id + "/empty")
+            self._found_empty(goal.container, goal.dose_id)
             if self.on_stock_low is not None:
                 self.on_stock_low(goal.container, 0.0)
         order = self._orders.setdefault(goal.prescription_id, _Order(goal.prescription_id, 0))
@@ -552,6 +553,12 @@ class Dispatcher:
             if record.outcome != OUTCOME_OUT_OF_TOLERANCE:
                 self._drop_remaining(goal)
         self._report(order)
+
+    def _found_empty(self, container: str, dose_id: str) -> None:
+        """The container is empty whatever the book said."""
+        stock = self.formulary.stock(container)
+        if stock > 0:
+            self.formulary.decrement(container, stock, dose_id + "/empty")
 
     def _report(self, order: _Order) -> None:
         """Publish an order's progress, or its final state once nothing is owed."""

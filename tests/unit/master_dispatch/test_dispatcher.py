@@ -295,6 +295,27 @@ def test_a_dose_recorded_but_not_yet_off_the_stock_is_taken_off_once_on_restart(
         assert formulary.stock(first.container) == pytest.approx(before - first.target_g)
 
 
+def test_a_container_found_empty_just_before_a_restart_is_empty_after_it(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(GRANULES)
+    first = cell.sent.pop(0)
+
+    def power_cut(*args):
+        raise RuntimeError("the master stopped here")
+    formulary.decrement, decrement = power_cut, formulary.decrement
+    with pytest.raises(RuntimeError):
+        d.on_result(first, DeviceResult(errors.EMPTY, "no weight gain", measured_g=0.0, device="/x"))
+    formulary.decrement = decrement
+    assert formulary.stock(first.container) > 0  # recorded empty in the ledger, not on the book
+    FakeCell().dispatcher(formulary, ledger).resume()
+    assert formulary.stock(first.container) == 0
+    formulary.refill(first.container, 100.0, "LOT-2", "tech-7")
+    FakeCell().dispatcher(formulary, ledger).resume()
+    assert formulary.stock(first.container) == 100.0, "a restart emptied a container refilled since"
+
+
 def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its_lot(stores):
     formulary, ledger = stores
     cell = FakeCell()
