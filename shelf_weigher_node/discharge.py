@@ -335,7 +335,8 @@ class InflightLearner:
     """Per powder: what CoarseFine needs to know about the powder's way to the spoon, learned by
     exponential averaging from each dose's report: the transport delay lead_s, the after-stop
     in-flight time inflight_s (settled result against the reading at the stop, per g/s of fine
-    flow) and the fresh coarse rate. to_dict/from_dict for the node's storage."""
+    flow) and the fresh coarse rate. to_dict/from_dict for the node's storage
+    (shelf_weigher_node.learner_file)."""
 
     def __init__(self, gain: float = 0.3, default_lead_s: float = 3.0, default_inflight_s: float = 0.5,
                  default_fresh_g_per_s: float = 1.5):
@@ -383,12 +384,23 @@ class InflightLearner:
         return self.params(powder)
 
     def to_dict(self) -> dict:
-        return {"gain": self.gain, "default": dict(self.default), "table": {k: dict(v) for k, v in self.table.items()}}
+        """What was learned, per powder; the gain and the defaults are the code's, not state."""
+        return {"table": {k: dict(v) for k, v in self.table.items()}}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "InflightLearner":
-        d = data["default"]
-        learner = cls(gain=data["gain"], default_lead_s=d["lead_s"], default_inflight_s=d["inflight_s"],
-                      default_fresh_g_per_s=d["fresh_g_per_s"])
-        learner.table = {k: dict(v) for k, v in data["table"].items()}
+    def from_dict(cls, data, **settings) -> "InflightLearner":
+        """A learner with what to_dict() gave; ValueError, naming the entry, for anything else
+        (a learned value that is not a positive number would drive the discharge wrongly)."""
+        table = data.get("table") if isinstance(data, dict) else None
+        if not isinstance(table, dict):
+            raise ValueError("no table of powders")
+        learner = cls(**settings)
+        for powder, entry in table.items():
+            if not isinstance(entry, dict) or not set(entry) <= {*learner.default, "n"}:
+                raise ValueError(f"{powder}: {entry!r} is not a powder's learned parameters")
+            for key, value in entry.items():
+                number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                if not number or value < 0 or (value == 0 and key != "n"):
+                    raise ValueError(f"{powder}: {key} {value!r} is not a positive number")
+            learner.table[powder] = dict(entry)
         return learner

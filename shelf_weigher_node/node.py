@@ -22,6 +22,7 @@ from dispense_tools.action_client import ActionClient
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
 from dispense_tools.spin import spin
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
+from shelf_weigher_node.learner_file import LearnerFile
 from shelf_weigher_node.sequence import DEVICE_FAULT, DispenseRequest, DispenseSequence, SequenceError
 from shelf_weigher_node.spoon import SpoonWatch
 
@@ -45,6 +46,8 @@ class ShelfWeigherNode(DeviceNode):
         self._declare("lift_namespace", "/lift", "namespace of the lift node")
         self._declare("lift_timeout_s", 300.0, "longest wait for the bowl, wall seconds")
         self.open_journal()
+        # Beside the journal and named as it is: what this shelf has learned of its powders.
+        self._learner_file = LearnerFile(self.journal.path.with_suffix(".learner.json"), self.get_logger())
         self.watch_stock(self.get_namespace().strip("/") + "/")  # its gallipots: "[cell/]shelf_N/slot_K"
 
         group = ReentrantCallbackGroup()
@@ -73,7 +76,8 @@ class ShelfWeigherNode(DeviceNode):
     def activate_device(self):
         self.sequence = DispenseSequence(self.driver, shelf=self.param("shelf"), slots=self.param("slots"),
                                          bring_bowl=self._bring_bowl, release_bowl=self._release_bowl,
-                                         log=self.get_logger(), journal=self.journal, spoon=self._spoon)
+                                         learner_file=self._learner_file, log=self.get_logger(),
+                                         journal=self.journal, spoon=self._spoon)
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
         self.clear_fault("platform", f"shelf {self.param('shelf')}: homed again, its platform in")

@@ -23,6 +23,7 @@ from dispense_common import errors
 from dispense_common.errors import DeviceError
 from dispense_common.journal import is_dose_id
 from shelf_weigher_node.discharge import CoarseFine, ConstantSpeed, InflightLearner
+from shelf_weigher_node.learner_file import LearnerFile
 
 # Mirrors dispense_msgs/action/DispenseFromGallipot.action.
 PHASE_MOVING, PHASE_CHECKING_TAG, PHASE_EXTENDING, PHASE_DISCHARGING, PHASE_RETRACTING, \
@@ -81,14 +82,16 @@ class DispenseOutcome:
 
 class DispenseSequence:
     def __init__(self, driver, shelf: int, slots: int, bring_bowl: Callable, release_bowl: Callable,
-                 learner: InflightLearner | None = None, log=None, move_timeout_s: float = 60.0,
+                 learner_file: LearnerFile | None = None, log=None, move_timeout_s: float = 60.0,
                  journal=None, spoon=None):
         self.driver = driver
         self.shelf = shelf
         self.slots = slots
         self.bring_bowl = bring_bowl
         self.release_bowl = release_bowl
-        self.learner = learner or InflightLearner()
+        # The learner kept on disk (learner_file), or, without one, a fresh learner in memory.
+        self.learner_file = learner_file
+        self.learner = learner_file.learner if learner_file is not None else InflightLearner()
         self.log = log
         self.move_timeout_s = move_timeout_s
         self.journal = journal  # dispense_common.journal.DoseJournal, or None: memory only
@@ -298,6 +301,8 @@ class _Steps:
         self.took(result.t + float(result.extra.get("settle_t", 0.0)))
         if mode == CoarseFine.name:
             self.seq.learner.update(code, result.extra)
+            if self.seq.learner_file is not None:
+                self.seq.learner_file.save()
 
     def retract_and_return(self) -> None:
         self.enter(PHASE_RETRACTING)
