@@ -157,11 +157,19 @@ def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
     return policy
 
 
-_SCHEMA = """
+_CLAW_CALIBRATIONS = """
+CREATE TABLE IF NOT EXISTS claw_calibrations (
+    herb_code TEXT NOT NULL, method TEXT NOT NULL, params TEXT NOT NULL, updated REAL NOT NULL,
+    PRIMARY KEY (herb_code, method)
+);
+"""
+_SCHEMA = f"""
 -- Reference data lived here before it was kept in memory; a stale copy would mislead a reader.
+-- discharge_states was never written: each shelf keeps what it learns (shelf_weigher_node).
 DROP TABLE IF EXISTS medicines;
 DROP TABLE IF EXISTS aliases;
 DROP TABLE IF EXISTS rules;
+DROP TABLE IF EXISTS discharge_states;
 CREATE TABLE IF NOT EXISTS containers (
     id TEXT PRIMARY KEY, cell TEXT NOT NULL, form TEXT NOT NULL, medicine_code TEXT NOT NULL,
     tag TEXT NOT NULL, shelf INTEGER, slot INTEGER, capacity_g REAL NOT NULL,
@@ -172,12 +180,7 @@ CREATE TABLE IF NOT EXISTS stock_moves (
     kind TEXT NOT NULL, grams REAL NOT NULL, stock_after REAL NOT NULL, lot TEXT NOT NULL,
     operator TEXT NOT NULL, dose_id TEXT UNIQUE, time REAL NOT NULL
 );
-CREATE TABLE IF NOT EXISTS claw_calibrations (
-    herb_code TEXT PRIMARY KEY, method TEXT NOT NULL, params TEXT NOT NULL, updated REAL NOT NULL
-);
-CREATE TABLE IF NOT EXISTS discharge_states (
-    medicine_code TEXT PRIMARY KEY, state TEXT NOT NULL, updated REAL NOT NULL
-);
+{_CLAW_CALIBRATIONS}
 """
 
 
@@ -195,6 +198,7 @@ class Formulary:
         self._db = open_database(path)
         self._db.executescript(f"BEGIN; {_SCHEMA} COMMIT;")
         with transaction(self._db):
+            self._migrate()
             if not self._db.execute("SELECT 1 FROM containers LIMIT 1").fetchone():
                 for path in cell_files(data_dir):
                     self._seed_containers(_load_containers(path))
@@ -314,31 +318,23 @@ class Formulary:
 
     # --- learned device state ------------------------------------------------------------
 
-    def get_claw_calibration(self, herb_code: str) -> tuple[str, dict] | None:
-        """(method, params) of the claw width model for a herb, or None."""
-        row = self._db.execute("SELECT method, params FROM claw_calibrations WHERE herb_code = ?",
-                               (herb_code,)).fetchone()
+    def get_claw_calibration(self, herb_code: str, method: str | None = None) -> tuple[str, dict] | None:
+        """(method, params) of the claw width model for a herb by that method, or, with no
+        method named, the one stored last; None if there is none."""
+        query, args = "SELECT method, params FROM claw_calibrations WHERE herb_code = ?", [herb_code]
+        if method is not None:
+            query += " AND method = ?"
+            args.append(method)
+        row = self._db.execute(query + " ORDER BY updated DESC, rowid DESC LIMIT 1", args).fetchone()
         return (row["method"], json.loads(row["params"])) if row else None
 
     def set_claw_calibration(self, herb_code: str, method: str, params: dict) -> None:
+        """Store a herb's model for one method; the other methods' models stay."""
         self.medicine(herb_code)
         with transaction(self._db):
             self._db.execute(
                 "INSERT OR REPLACE INTO claw_calibrations (herb_code, method, params, updated)"
                 " VALUES (?, ?, ?, ?)", (herb_code, method, json.dumps(params), self._clock()))
-
-    def get_discharge_state(self, medicine_code: str) -> dict | None:
-        """The discharge learner's state for a powder, or None."""
-        row = self._db.execute("SELECT state FROM discharge_states WHERE medicine_code = ?",
-                               (medicine_code,)).fetchone()
-        return json.loads(row["state"]) if row else None
-
-    def set_discharge_state(self, medicine_code: str, state: dict) -> None:
-        self.medicine(medicine_code)
-        with transaction(self._db):
-            self._db.execute(
-                "INSERT OR REPLACE INTO discharge_states (medicine_code, state, updated)"
-                " VALUES (?, ?, ?)", (medicine_code, json.dumps(state), self._clock()))
 
     # --- internals -----------------------------------------------------------------------
 
@@ -348,6 +344,20 @@ class Formulary:
             "INSERT INTO stock_moves (container, kind, grams, stock_after, lot, operator, dose_id,"
             " time) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
             (container_id, kind, grams, after, lot, operator, dose_id, self._clock()))
+
+    def _migrate(self) -> None:
+        """Bring a database of an earlier version to this schema, keeping what it holds."""
+        keys = [r["name"] for r in self._db.execute("PRAGMA table_info(claw_calibrations)") if r["pk"]]
+        if keys == ["herb_code"]:
+            # One row per herb: each row is kept under the method it was stored for (its
+            # method column, else the method its model names).
+            rows = self._db.execute("SELECT * FROM claw_calibrations").fetchall()
+            self._db.execute("DROP TABLE claw_calibrations")
+            self._db.execute(_CLAW_CALIBRATIONS)
+            for row in rows:
+                method = row["method"] or json.loads(row["params"]).get("method", "")
+                self._db.execute("INSERT INTO claw_calibrations VALUES (?, ?, ?, ?)",
+                                 (row["herb_code"], method, row["params"], row["updated"]))
 
     def _seed_containers(self, containers: list[Container]) -> None:
         for box in containers:

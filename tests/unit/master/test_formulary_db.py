@@ -1,4 +1,5 @@
 import shutil
+import sqlite3
 
 import pytest
 import yaml
@@ -156,17 +157,41 @@ def test_stock_survives_reopening_and_is_not_reseeded(tmp_path):
     again.close()
 
 
-def test_claw_calibration_and_discharge_state_round_trip(formulary):
+def test_claw_calibrations_are_kept_per_herb_and_method(formulary):
     assert formulary.get_claw_calibration("DANGGUI") is None
-    formulary.set_claw_calibration("DANGGUI", "refinement", {"a": 4.1, "b": 31.0, "r2": 0.9464})
-    assert formulary.get_claw_calibration("DANGGUI") == ("refinement", {"a": 4.1, "b": 31.0, "r2": 0.9464})
+    formulary.set_claw_calibration("DANGGUI", "ours", {"method": "ours", "theta": [1, 2, 3, 4]})
     formulary.set_claw_calibration("DANGGUI", "least_squares", {"a": 4.0, "b": 30.0})
-    assert formulary.get_claw_calibration("DANGGUI")[0] == "least_squares"
-    assert formulary.get_discharge_state("GANCAO") is None
-    formulary.set_discharge_state("GANCAO", {"rate_g_s": 0.22, "n": 3})
-    assert formulary.get_discharge_state("GANCAO") == {"rate_g_s": 0.22, "n": 3}
+    assert formulary.get_claw_calibration("DANGGUI", "ours") == ("ours", {"method": "ours", "theta": [1, 2, 3, 4]})
+    assert formulary.get_claw_calibration("DANGGUI", "least_squares") == ("least_squares", {"a": 4.0, "b": 30.0})
+    assert formulary.get_claw_calibration("DANGGUI", "refinement") is None
+    assert formulary.get_claw_calibration("DANGGUI")[0] == "least_squares"  # no method named: the last stored
+    formulary.set_claw_calibration("DANGGUI", "ours", {"method": "ours", "theta": [5, 6, 7, 8]})
+    assert formulary.get_claw_calibration("DANGGUI", "ours")[1]["theta"] == [5, 6, 7, 8]
+    assert formulary.get_claw_calibration("DANGGUI")[0] == "ours"
     with pytest.raises(KeyError):
-        formulary.set_discharge_state("NOPE", {})
+        formulary.set_claw_calibration("NOPE", "ours", {})
+
+
+def test_a_database_with_one_claw_calibration_per_herb_keeps_its_rows_under_their_methods(tmp_path):
+    path = tmp_path / "formulary.sqlite"
+    old = sqlite3.connect(path)
+    old.executescript("""
+        CREATE TABLE claw_calibrations (herb_code TEXT PRIMARY KEY, method TEXT NOT NULL,
+                                        params TEXT NOT NULL, updated REAL NOT NULL);
+        CREATE TABLE discharge_states (medicine_code TEXT PRIMARY KEY, state TEXT NOT NULL,
+                                       updated REAL NOT NULL);
+        INSERT INTO claw_calibrations VALUES ('DANGGUI', 'ours', '{"method": "ours", "theta": [1]}', 1.0);
+        INSERT INTO claw_calibrations VALUES ('MAIDONG', '', '{"method": "refinement", "a": 4.1}', 2.0);
+    """)
+    old.close()
+    f = Formulary(str(path))
+    assert f.get_claw_calibration("DANGGUI", "ours") == ("ours", {"method": "ours", "theta": [1]})
+    assert f.get_claw_calibration("MAIDONG", "refinement") == ("refinement", {"method": "refinement", "a": 4.1})
+    f.set_claw_calibration("DANGGUI", "least_squares", {"a": 5.0})
+    assert f.get_claw_calibration("DANGGUI", "ours") is not None
+    f.close()
+    tables = {r[0] for r in sqlite3.connect(path).execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    assert "discharge_states" not in tables
 
 
 def _edited_data(tmp_path, edit):
