@@ -3,9 +3,17 @@
 An SQLite database seeded from the pharmacist-readable YAML files in master_node/data/.
 Reference data (medicines, aliases, rules) is read from the YAML at every start, so a corrected
 dose range takes effect at the next start, and is kept in memory: every intake resolves every
-rule's names, and doing that through SQL was most of the validation's time. Containers carry
-live stock and are seeded only while the containers table is empty; after that the database is
-the truth and refills go through `refill()`.
+rule's names, and doing that through SQL was most of the validation's time.
+
+Containers carry live stock, and the database is the record of what each holds and what was
+dispensed from it, so stock and lots change only by `decrement()`, `refill()` and `reassign()`,
+never by a start. The cell files are still what the devices and the simulator read, so every
+start compares them with the database: a container new in the files is added, stocked as its
+file says; a container's low-stock threshold and colour ranges follow its file; a container
+whose identity (cell, form, medicine, tag, capacity, shelf and slot) differs from its record, or
+that no file has any more, keeps the formulary from starting, since it would be dispensed,
+recorded and checked against the rules as what it no longer is. The refusal names each one;
+`Formulary.reassign` records such a change deliberately.
 """
 import dataclasses
 import difflib
@@ -173,36 +181,70 @@ DROP TABLE IF EXISTS discharge_states;
 CREATE TABLE IF NOT EXISTS containers (
     id TEXT PRIMARY KEY, cell TEXT NOT NULL, form TEXT NOT NULL, medicine_code TEXT NOT NULL,
     tag TEXT NOT NULL, shelf INTEGER, slot INTEGER, capacity_g REAL NOT NULL,
-    stock_g REAL NOT NULL, low_threshold_g REAL NOT NULL, lot TEXT NOT NULL, hsv TEXT
+    stock_g REAL NOT NULL, low_threshold_g REAL NOT NULL, lot TEXT NOT NULL, hsv TEXT,
+    retired REAL
 );
 CREATE TABLE IF NOT EXISTS stock_moves (
     id INTEGER PRIMARY KEY AUTOINCREMENT, container TEXT NOT NULL REFERENCES containers(id),
     kind TEXT NOT NULL, grams REAL NOT NULL, stock_after REAL NOT NULL, lot TEXT NOT NULL,
     operator TEXT NOT NULL, dose_id TEXT UNIQUE, time REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS container_changes (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, container TEXT NOT NULL REFERENCES containers(id),
+    was TEXT NOT NULL, now TEXT, operator TEXT NOT NULL, reason TEXT NOT NULL, time REAL NOT NULL
+);
 {_CLAW_CALIBRATIONS}
 """
+# What a container is, as against what it holds: a record that differs from its file in any of
+# these is not the container the devices and the simulator see.
+IDENTITY = ("cell", "form", "medicine_code", "tag", "capacity_g", "shelf", "slot")
 
 
 class Formulary:
     def __init__(self, path: str = ":memory:", data_dir: pathlib.Path = DATA_DIR,
                  clock: Callable[[], float] = time.time):
+        self._open(path, data_dir, clock)
+        with transaction(self._db):
+            self._agree_with_files()
+            self._check_containers()
+
+    def _open(self, path: str, data_dir: pathlib.Path, clock: Callable[[], float]) -> None:
         self._clock = clock
-        data_dir = pathlib.Path(data_dir)
-        self.policy = load_policy(data_dir)
-        medicines = _load_medicines(data_dir / "medicines.yaml")
-        rules = _load_rules(data_dir / "incompatibilities.yaml")
+        self._path = path
+        self._data_dir = pathlib.Path(data_dir)
+        self.policy = load_policy(self._data_dir)
+        medicines = _load_medicines(self._data_dir / "medicines.yaml")
+        rules = _load_rules(self._data_dir / "incompatibilities.yaml")
         self._medicines = {med.code: med for med, _ in medicines}
         self._aliases = _aliases(medicines)
         self._rules = sorted(rules, key=lambda r: r.id)
+        self._layout = _load_layout(self._data_dir)
         self._db = open_database(path)
         self._db.executescript(f"BEGIN; {_SCHEMA} COMMIT;")
         with transaction(self._db):
             self._migrate()
-            if not self._db.execute("SELECT 1 FROM containers LIMIT 1").fetchone():
-                for path in cell_files(data_dir):
-                    self._seed_containers(_load_containers(path))
-            self._check_containers()
+
+    @classmethod
+    def reassign(cls, path: str, container_ids: list[str], operator: str, reason: str,
+                 data_dir: pathlib.Path = DATA_DIR, clock: Callable[[], float] = time.time) -> list[str]:
+        """Record a deliberate change of containers, which a start refuses to take from the
+        cell files: each one's record becomes what its file now says (another medicine in a
+        gallipot: identity, stock and lot from the file), or, for one that no file has any
+        more, it is retired (out of service, no stock). Its refills and doses stay on record,
+        and so does the change itself (changes(): what it was, what it is, who, why, when), a
+        stock move of kind "reassign" or "retire". Several at once for containers that trade
+        tags. Run it with the master stopped and nothing of these containers left to
+        dispense: a dose planned for the old medicine would be dispensed from the new one.
+        Returns one line per container saying what changed."""
+        formulary = cls.__new__(cls)  # opened without the start's comparison, which refuses
+        formulary._open(path, data_dir, clock)
+        try:
+            with transaction(formulary._db):
+                done = [formulary._reassign(cid, operator, reason) for cid in container_ids]
+                formulary._check_containers()
+            return done
+        finally:
+            formulary.close()
 
     def close(self) -> None:
         self._db.close()
@@ -241,7 +283,7 @@ class Formulary:
     # --- containers and stock ------------------------------------------------------------
 
     def containers(self, medicine_code: str | None = None, form: str | None = None) -> list[Container]:
-        query, args = "SELECT * FROM containers WHERE 1", []
+        query, args = "SELECT * FROM containers WHERE retired IS NULL", []
         if medicine_code is not None:
             query += " AND medicine_code = ?"
             args.append(medicine_code)
@@ -251,6 +293,7 @@ class Formulary:
         return [_container_from_row(r) for r in self._db.execute(query + " ORDER BY id", args)]
 
     def container(self, container_id: str) -> Container:
+        """A container by id, also a retired one (a dose sent to it before may still end)."""
         row = self._db.execute("SELECT * FROM containers WHERE id = ?", (container_id,)).fetchone()
         if row is None:
             raise KeyError(container_id)
@@ -282,6 +325,8 @@ class Formulary:
         lot it may hold ("LOT-1, LOT-2"), and so do the records of the doses taken from it."""
         with transaction(self._db):
             box = self.container(container_id)
+            if self._retired(container_id):
+                raise FormularyError(f"{container_id} is retired: no cell file has it")
             if medicine_code is not None and medicine_code != box.medicine_code:
                 raise FormularyError(f"{container_id} holds {box.medicine_code}, not {medicine_code}")
             if not (math.isfinite(grams) and grams > 0):
@@ -314,7 +359,16 @@ class Formulary:
 
     def low_stock(self) -> list[Container]:
         return [_container_from_row(r) for r in self._db.execute(
-            "SELECT * FROM containers WHERE stock_g <= low_threshold_g ORDER BY id")]
+            "SELECT * FROM containers WHERE retired IS NULL AND stock_g <= low_threshold_g ORDER BY id")]
+
+    def changes(self, container_id: str | None = None) -> list[dict]:
+        """The containers' recorded changes (reassign): was and now as Container fields (now
+        None for a retired one), operator, reason, time."""
+        query, args = "SELECT container, was, now, operator, reason, time FROM container_changes", ()
+        if container_id is not None:
+            query, args = query + " WHERE container = ?", (container_id,)
+        return [dict(r, was=json.loads(r["was"]), now=json.loads(r["now"]) if r["now"] else None)
+                for r in self._db.execute(query + " ORDER BY id", args)]
 
     # --- learned device state ------------------------------------------------------------
 
@@ -347,6 +401,8 @@ class Formulary:
 
     def _migrate(self) -> None:
         """Bring a database of an earlier version to this schema, keeping what it holds."""
+        if "retired" not in {r["name"] for r in self._db.execute("PRAGMA table_info(containers)")}:
+            self._db.execute("ALTER TABLE containers ADD COLUMN retired REAL")
         keys = [r["name"] for r in self._db.execute("PRAGMA table_info(claw_calibrations)") if r["pk"]]
         if keys == ["herb_code"]:
             # One row per herb: each row is kept under the method it was stored for (its
@@ -359,15 +415,87 @@ class Formulary:
                 self._db.execute("INSERT INTO claw_calibrations VALUES (?, ?, ?, ?)",
                                  (row["herb_code"], method, row["params"], row["updated"]))
 
-    def _seed_containers(self, containers: list[Container]) -> None:
-        for box in containers:
+    def _agree_with_files(self) -> None:
+        """Add the containers new in the cell files, let the others' thresholds and colour ranges
+        follow them, and refuse a record that is not what its file (or no file) says."""
+        stored = {row["id"]: row for row in self._db.execute("SELECT * FROM containers")}
+        problems = []
+        for cid, (source, box) in self._layout.items():
+            row = stored.get(cid)
+            if row is None:
+                self._insert(box)
+            elif row["retired"] is not None:
+                problems.append(f"{cid}: {source} has it ({_describe(box)}); the database has it "
+                                f"retired since {_when(row['retired'])}")
+            elif differences := _differences(box, _container_from_row(row)):
+                problems.append(f"{cid}: " + "; ".join(
+                    f"{field} {theirs!r} in {source}, {ours!r} in the database"
+                    for field, theirs, ours in differences))
+            else:
+                self._db.execute("UPDATE containers SET low_threshold_g = ?, hsv = ? WHERE id = ?",
+                                 (box.low_threshold_g, _hsv_json(box), cid))
+        for cid, row in stored.items():
+            if cid not in self._layout and row["retired"] is None:
+                problems.append(f"{cid}: in the database ({_describe(_container_from_row(row))}, "
+                                f"{row['stock_g']:g} g) but in no cell file")
+        if problems:
+            raise FormularyError(
+                f"the cell files in {self._data_dir} disagree with the formulary database "
+                f"{self._path} on {len(problems)} container(s):\n  " + "\n  ".join(problems) + "\n"
+                "The database records what each container holds and what was dispensed from it; "
+                "the devices and the simulator read the files. If a file is wrong, correct it. If "
+                "the container was changed (another medicine in it, taken out of the cell), "
+                "record the change with the master stopped and nothing left to dispense from it: "
+                "python -m dispense_tools.cli reassign-container CONTAINER... --operator ID "
+                "--reason TEXT --state-dir DIR --data-dir DIR (Formulary.reassign). It takes the "
+                "container's identity and stock from its file, or retires one that no file has, "
+                "and keeps its refills and history. Do not delete the database: that loses them.")
+
+    def _reassign(self, container_id: str, operator: str, reason: str) -> str:
+        if not operator.strip() or not reason.strip():
+            raise FormularyError(f"{container_id}: a reassignment needs an operator and a reason")
+        row = self._db.execute("SELECT * FROM containers WHERE id = ?", (container_id,)).fetchone()
+        if row is None:
+            raise FormularyError(f"{container_id} is not in the formulary database {self._path}; a "
+                                 "container new in the cell files is added at the next start")
+        was = _container_from_row(row)
+        source, box = self._layout.get(container_id, (None, None))
+        if box is None:
+            if row["retired"] is not None:
+                raise FormularyError(f"{container_id} was retired on {_when(row['retired'])} already")
+            self._db.execute("UPDATE containers SET retired = ? WHERE id = ?", (self._clock(), container_id))
+            self._move(container_id, "retire", was.stock_g, 0.0, was.lot, operator, None)
+            change = f"{container_id} retired ({_describe(was)}, {was.stock_g:g} g of lot {was.lot})"
+        else:
+            if row["retired"] is None and not _differences(box, was):
+                raise FormularyError(f"{container_id} is already what {source} says; stock is added "
+                                     "with a refill")
             self._db.execute(
-                "INSERT INTO containers (id, cell, form, medicine_code, tag, shelf, slot,"
-                " capacity_g, stock_g, low_threshold_g, lot, hsv) VALUES"
-                " (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (box.id, box.cell, box.form, box.medicine_code, box.tag, box.shelf, box.slot,
-                 box.capacity_g, box.stock_g, box.low_threshold_g, box.lot,
-                 json.dumps(box.hsv) if box.hsv is not None else None))
+                "UPDATE containers SET cell = ?, form = ?, medicine_code = ?, tag = ?, shelf = ?,"
+                " slot = ?, capacity_g = ?, low_threshold_g = ?, lot = ?, hsv = ?, retired = NULL"
+                " WHERE id = ?", (box.cell, box.form, box.medicine_code, box.tag, box.shelf, box.slot,
+                                  box.capacity_g, box.low_threshold_g, box.lot, _hsv_json(box), container_id))
+            self._move(container_id, "reassign", box.stock_g, box.stock_g, box.lot, operator, None)
+            change = (f"{container_id}: {_describe(was)}, {was.stock_g:g} g -> {_describe(box)}, "
+                      f"{box.stock_g:g} g of lot {box.lot} ({source})")
+        self._db.execute(
+            "INSERT INTO container_changes (container, was, now, operator, reason, time)"
+            " VALUES (?, ?, ?, ?, ?, ?)",
+            (container_id, json.dumps(dataclasses.asdict(was)),
+             json.dumps(dataclasses.asdict(box)) if box else None, operator, reason, self._clock()))
+        return change
+
+    def _retired(self, container_id: str) -> bool:
+        row = self._db.execute("SELECT retired FROM containers WHERE id = ?", (container_id,)).fetchone()
+        return row is not None and row["retired"] is not None
+
+    def _insert(self, box: Container) -> None:
+        self._db.execute(
+            "INSERT INTO containers (id, cell, form, medicine_code, tag, shelf, slot,"
+            " capacity_g, stock_g, low_threshold_g, lot, hsv) VALUES"
+            " (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (box.id, box.cell, box.form, box.medicine_code, box.tag, box.shelf, box.slot,
+             box.capacity_g, box.stock_g, box.low_threshold_g, box.lot, _hsv_json(box)))
 
     def _check_containers(self) -> None:
         tags = set()
@@ -443,6 +571,36 @@ def cell_files(data_dir: pathlib.Path) -> list[pathlib.Path]:
     a pharmacy (powder_cell_b.yaml, herb_cell_2.yaml, ...), each with its own `cell` name and
     device `namespace`."""
     return sorted(data_dir.glob("powder_cell*.yaml")) + sorted(data_dir.glob("herb_cell*.yaml"))
+
+
+def _load_layout(data_dir: pathlib.Path) -> dict[str, tuple[str, Container]]:
+    """Every container of the cell files by id, with the name of the file it is in."""
+    layout: dict[str, tuple[str, Container]] = {}
+    for path in cell_files(data_dir):
+        for box in _load_containers(path):
+            if box.id in layout:
+                raise FormularyError(f"{box.id} is in both {layout[box.id][0]} and {path.name} of "
+                                     f"{data_dir}: give each further cell a namespace of its own")
+            layout[box.id] = (path.name, box)
+    return layout
+
+
+def _differences(listed: Container, recorded: Container) -> list[tuple[str, object, object]]:
+    """(field, the file's value, the database's value) for each part of the identity that differs."""
+    return [(field, getattr(listed, field), getattr(recorded, field)) for field in IDENTITY
+            if getattr(listed, field) != getattr(recorded, field)]
+
+
+def _describe(box: Container) -> str:
+    return f"{box.medicine_code}, tag {box.tag}"
+
+
+def _when(timestamp: float) -> str:
+    return time.strftime("%Y-%m-%d %H:%M", time.localtime(timestamp))
+
+
+def _hsv_json(box: Container) -> str | None:
+    return json.dumps(box.hsv) if box.hsv is not None else None
 
 
 def _load_containers(path: pathlib.Path) -> list[Container]:
