@@ -5,6 +5,7 @@
     dispense inventory [MEDICINE]
     dispense refill CONTAINER GRAMS --lot LOT --operator ID [--medicine CODE] [--sign KEY]
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
+    dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
     dispense play BAG [--rate R]
@@ -383,6 +384,41 @@ def cmd_exchange_bowl(args) -> int:
     return EXIT_OK
 
 
+def cmd_reassign_container(args) -> int:
+    """On the cell's own files, with its master stopped: a start refuses a container that its
+    cell file now describes otherwise, so that a gallipot given another medicine is never taken
+    for its old one unnoticed; this records that change on purpose."""
+    from dispense_common import state_lock
+    from dispense_common.ledger import DatabaseFileError, Ledger
+    from master_node.formulary import DATA_DIR, Formulary, FormularyError
+
+    state_dir = Path(args.state_dir)
+    if not (state_dir / "formulary.sqlite").exists():
+        raise CliError(f"{state_dir} holds no formulary.sqlite: name the master's state_dir (--state-dir)")
+    try:
+        lock = state_lock.hold(state_dir, "master")
+    except state_lock.StateDirInUse as exc:
+        raise CliError(f"{exc}; reassign containers with the master stopped") from None
+    try:
+        ledger = Ledger(str(state_dir / "ledger.sqlite"))
+        try:
+            owed = [g["dose_id"] for g in ledger.unresolved() + ledger.pending() if g["container"] in args.containers]
+        finally:
+            ledger.close()
+        if owed:
+            raise CliError(f"doses still to be dispensed from {', '.join(args.containers)} (e.g. {', '.join(owed[:3])}; "
+                           f"{len(owed)} in all) were planned for what the container held: put the old cell file "
+                           "back, let the master finish them, then reassign")
+        for line in Formulary.reassign(str(state_dir / "formulary.sqlite"), args.containers, args.operator,
+                                       args.reason, data_dir=Path(args.data_dir or DATA_DIR)):
+            print(line)
+    except (FormularyError, DatabaseFileError) as exc:
+        raise CliError(str(exc)) from None
+    finally:
+        lock.close()
+    return EXIT_OK
+
+
 def _herb_key(name: str, keys: list[str]) -> str:
     key = name.strip().lower().replace(" ", "_").replace("-", "_")
     if key not in keys:
@@ -536,6 +572,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("prescription_id", help="whose bowl (packets) was taken away (as on its label)")
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
+
+    p = command("reassign-container", cmd_reassign_container, "with the master stopped, record that containers "
+                "now hold what their cell files say (another medicine, tag or capacity), or are gone from them",
+                ros=False)
+    p.add_argument("containers", nargs="+", metavar="CONTAINER", help="e.g. shelf_1/slot_5")
+    p.add_argument("--operator", required=True, help="who made the change")
+    p.add_argument("--reason", required=True, help="why, for the record")
+    p.add_argument("--state-dir", default="runs/state", help="the master's state_dir (default runs/state)")
+    p.add_argument("--data-dir", help="the master's data_dir (default master_node/data)")
 
     p = command("calibrate", cmd_calibrate, "run the herb paper §3.1 claw calibration on the simulated "
                 "claw cell and print every method's R² (Table 3)", ros=False)

@@ -479,7 +479,7 @@ def main(args=None):
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (state_lock.StateDirInUse, DatabaseFileError) as exc:  # said plainly, not as a traceback
+    except (state_lock.StateDirInUse, DatabaseFileError, FormularyError) as exc:  # said plainly, not as a traceback
         rclpy.logging.get_logger("master").fatal(str(exc))
         raise SystemExit(1) from None
     finally:
