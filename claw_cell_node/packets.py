@@ -4,10 +4,10 @@ no ROS; the node adapts goals, results and its calibration services to it.
 On a herb's first packet (or another drawer than the one open): check the pan is empty, read the
 drawer's tag, open the drawer. Then the retrieval loop (claw_cell_node.retrieval) fills the
 packet. On the herb's last packet: put back what the claw still holds, close the drawer, and
-store the herb's refined calibration. After any failure or a cancel: put back what the claw
-holds and close the drawer. A dose id already answered is answered again, never dispensed
-twice; one the journal says was started before the node restarted is refused as of unknown
-outcome.
+store the herb's refined calibration. Every packet's result names the tag of its drawer. After
+any failure or a cancel: put back what the claw holds and close the drawer. A dose id already
+answered is answered again, never dispensed twice; one the journal says was started before the
+node restarted is refused as of unknown outcome.
 """
 import dataclasses
 import threading
@@ -57,6 +57,7 @@ class PacketOutcome:
 @dataclasses.dataclass
 class _Herb:
     drawer: str
+    tag: str  # the drawer's tag, read as it opened
     cell: DriverClawCell
     result: HerbResult
     carried: bool = False  # the claw holds what it took back from the last pan
@@ -117,11 +118,12 @@ class PacketFiller:
                                                            f"{req.expected_tag!r} ({req.herb}), found {tag!r}")
                 # One cell adapter per herb: it remembers where the claw has closed in this drawer.
                 cell = DriverClawCell(self.driver, self.locate, self.slots, OUR_MOTION if ours else PAPER_MOTION)
-                self.herb = _Herb(req.drawer, cell, HerbResult(req.drawer))
+                self.herb = _Herb(req.drawer, tag, cell, HerbResult(req.drawer))
                 feedback(PHASE_OPENING_DRAWER)
                 cell.cancel = cancel
                 cell.open_drawer(req.drawer)
             herb = self.herb
+            out.container_tag = herb.tag
             cell, cell.cancel = herb.cell, cancel
             feedback(PHASE_GRASPING)
             packet, herb.carried = fill_packet(cell, herb.drawer, req.target_g, req.packet_index, model, strategy,

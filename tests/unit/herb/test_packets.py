@@ -203,3 +203,8 @@ def test_a_pan_fault_while_the_arm_parks_still_closes_the_drawer(tmp_path):
         assert not [text for level, text in logged if level == "error"], logged
     finally:
         driver.close()
+
+
+def test_every_packet_names_its_drawers_tag(cell):
+    filler, _, _, _ = cell
+    assert [filler.fill(request(n), threading.Event()).container_tag for n in (0, 1)] == [DRAWER["tag"]] * 2
