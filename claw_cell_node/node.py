@@ -10,7 +10,8 @@ claw_cell_node.cell (all ROS-free).
 
 The claw width model of each herb starts from the stored calibration (the master's database,
 else the shipped calibration file of the §3.1 experiment) and, with the method "ours", is
-refined with every grasp and stored back in the master's database after the herb's last packet.
+refined with every grasp and stored back in the master's database after the herb's last packet
+(claw_cell_node.models).
 """
 import json
 import pathlib
@@ -25,9 +26,10 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 from claw_cell_node import calibration
 from claw_cell_node.driver import ClawDriver
+from claw_cell_node.models import ModelStore
 from claw_cell_node.packets import PacketFiller, PacketRequest
 from claw_cell_node.retrieval import Scan
-from dispense_common import errors, signing
+from dispense_common import signing
 from dispense_common.errors import DeviceError
 from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import ClawCalibration, WeightReading
@@ -71,10 +73,11 @@ class ClawCellNode(DeviceNode):
         self._weight_pub = self.create_publisher(WeightReading, "weight", TELEMETRY)
         self._server = None
         self._busy = threading.Lock()
-        self.models: dict[str, calibration.WidthModel] = {}
+        self.calibrations = ModelStore(self._fetch_calibration, self._save_calibration,
+                                       self.param("calibration_file"), self._log)
         self.open_journal()
-        self.packets = PacketFiller(None, self._locate, self.slots, self.journal, self._model, self._store_model,
-                                    lambda level, text: getattr(self.get_logger(), level)(text))
+        self.packets = PacketFiller(None, self._locate, self.slots, self.journal, self.calibrations.model,
+                                    self.calibrations.store, self._log)
         self.watch_stock(drawer_prefix(self.get_namespace()))
 
     # -- DeviceNode ---------------------------------------------------------------------
@@ -110,28 +113,21 @@ class ClawCellNode(DeviceNode):
         herb = self.packets.herb  # once: an action thread may end the herb meanwhile
         return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none"}
 
-    # -- calibration --------------------------------------------------------------------
-    def _model(self, code: str, method: str) -> calibration.WidthModel:
-        if code in self.models and self.models[code].method == method:
-            return self.models[code]
-        stored = self._call(self._get_cal, GetClawCalibration.Request(herb=code), 10.0)
-        params = None
-        if stored is not None and stored.found and stored.calibration.method == method:
-            params = json.loads(stored.calibration.params_json)
-        if params is None:
-            shipped = json.loads(pathlib.Path(self.param("calibration_file")).read_text())
-            params = shipped.get(code, {}).get(method)
-        if params is None:
-            raise DeviceError(errors.BAD_ARGUMENT, f"no claw calibration of {code} for method {method}; run the "
-                                                   "grasp-volume experiment (dispense calibrate) first")
-        try:
-            self.models[code] = calibration.model_from_dict(params)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise DeviceError(errors.BAD_ARGUMENT, f"claw calibration of {code} for method {method} "
-                                                   f"unusable: {exc}") from exc
-        return self.models[code]
+    def _log(self, level: str, text: str) -> None:
+        # One call site per severity: an rclpy logger refuses a call site whose severity changes.
+        if level == "error":
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
 
-    def _store_model(self, code: str, model: calibration.WidthModel) -> None:
+    # -- calibration --------------------------------------------------------------------
+    def _fetch_calibration(self, code: str) -> dict | None:
+        answer = self._call(self._get_cal, GetClawCalibration.Request(herb=code), 10.0)
+        if answer is None:
+            return None
+        return {answer.calibration.method: json.loads(answer.calibration.params_json)} if answer.found else {}
+
+    def _save_calibration(self, code: str, model: calibration.WidthModel) -> None:
         cal = ClawCalibration(herb=code, method=model.method, r_squared=float(model.r2 or 0.0),
                               params_json=json.dumps(model.to_dict()))
         signer = self.param("signer_id")
