@@ -12,6 +12,11 @@ The claw width model of each herb starts from the stored calibration (the master
 else the shipped calibration file of the §3.1 experiment) and, with the method "ours", is
 refined with every grasp and stored back in the master's database after the herb's last packet
 (claw_cell_node.models).
+
+A packet that fails leaves what it weighed on the pan (claw_cell_node.packets): the cell then
+publishes FAULT, so the master sends it nothing, until the pan weighs empty again. The pan's
+telemetry marks a reading stable only after a WEIGH, so where a shelf watches its resting spoon's
+telemetry, this node weighs the pan every `recheck_period_s` meanwhile.
 """
 import json
 import pathlib
@@ -21,13 +26,14 @@ import uuid
 import rclpy
 import yaml
 from rclpy.action import ActionServer, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 
 from claw_cell_node import calibration
 from claw_cell_node.driver import ClawDriver
 from claw_cell_node.models import ModelStore
-from claw_cell_node.packets import PacketFiller, PacketRequest
+from claw_cell_node.packets import DEVICE_FAULT, PacketFiller, PacketRequest, vision_error
 from claw_cell_node.retrieval import Scan
 from dispense_common import signing
 from dispense_common.errors import DeviceError
@@ -57,6 +63,8 @@ class ClawCellNode(DeviceNode):
         self._declare("master_namespace", "/master", "namespace of the master's calibration services")
         self._declare("vision_service", "find_grasp_region", "the vision node's FindGraspRegion service")
         self._declare("telemetry_hz", 5.0, "pan weight telemetry to the host while it works, Hz")
+        self._declare("recheck_period_s", 2.0, "while a failure has left herbs on the pan or in the claw: "
+                                               "how often the pan is weighed again, wall seconds")
         self._declare("signer_id", "claw_cell", "the id the master trusts this cell's key under")
         self._declare("signing_key", "", "private key (PEM) that signs refined calibrations; "
                                          "empty: unsigned, for a master with authentication off")
@@ -79,6 +87,8 @@ class ClawCellNode(DeviceNode):
         self.packets = PacketFiller(None, self._locate, self.slots, self.journal, self.calibrations.model,
                                     self.calibrations.store, self._log)
         self.watch_stock(drawer_prefix(self.get_namespace()))
+        self.create_timer(self.param("recheck_period_s"), self._recheck, clock=Clock(clock_type=ClockType.STEADY_TIME),
+                          callback_group=MutuallyExclusiveCallbackGroup())
 
     # -- DeviceNode ---------------------------------------------------------------------
     def make_driver(self, backend):
@@ -120,6 +130,19 @@ class ClawCellNode(DeviceNode):
         else:
             self.get_logger().warning(text)
 
+    def _recheck(self):
+        if not self.serving or not self.packets.stranded or not self._busy.acquire(blocking=False):
+            return
+        try:
+            mended = self.packets.recheck()
+        except DeviceError as exc:
+            self.get_logger().warning(f"could not check the pan and claw again: {exc}", throttle_duration_sec=60.0)
+            return
+        finally:
+            self._busy.release()
+        for reason, text in mended.items():
+            self.clear_fault(reason, text)
+
     # -- calibration --------------------------------------------------------------------
     def _fetch_calibration(self, code: str) -> dict | None:
         answer = self._call(self._get_cal, GetClawCalibration.Request(herb=code), 10.0)
@@ -155,7 +178,7 @@ class ClawCellNode(DeviceNode):
                                           avoid_drawer_xy_mm=[float(c) for p in avoid_xy for c in p])
         answer = self._call(self._vision, request, 30.0)
         if answer is None or not answer.success:
-            raise DeviceError(Result.VISION_FAILED, f"vision: {answer.message if answer else 'no answer'}")
+            raise vision_error(drawer, answer.message if answer else "no answer")
         return Scan(answer.drawer_x_mm, answer.drawer_y_mm, answer.fill_fraction, answer.bed_mm)
 
     # -- action -------------------------------------------------------------------------
@@ -182,6 +205,8 @@ class ClawCellNode(DeviceNode):
                                                   grams=grams, target_g=goal.target_g))
 
         out = self.packets.fill(request, cancel, feedback)
+        for reason, text in self.packets.stranded.items():
+            self.raise_fault(reason, DEVICE_FAULT, text)
         return Result(error_code=out.error_code, error_msg=out.error_msg, measured_g=out.measured_g,
                       grasps=out.grasps, device_time_s=out.device_time_s, container_tag=out.container_tag)
 

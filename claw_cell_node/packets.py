@@ -4,10 +4,17 @@ no ROS; the node adapts goals, results and its calibration services to it.
 On a herb's first packet (or another drawer than the one open): check the pan is empty, read the
 drawer's tag, open the drawer. Then the retrieval loop (claw_cell_node.retrieval) fills the
 packet. On the herb's last packet: put back what the claw still holds, close the drawer, and
-store the herb's refined calibration. Every packet's result names the tag of its drawer. After
-any failure or a cancel: put back what the claw holds and close the drawer. A dose id already
-answered is answered again, never dispensed twice; one the journal says was started before the
-node restarted is refused as of unknown outcome.
+store the herb's refined calibration. Every packet's result names the tag of its drawer.
+
+After any failure or a cancel: put back what the claw holds, close the drawer and weigh the pan.
+Herbs weighed onto the pan stay there, as a shelf keeps in its spoon the powder of a dose that
+failed: poured, they would make a short packet look like a dispensed one. A drawer run empty
+mid-packet ends the same way (EMPTY). The result counts those grams and the grasps made, and
+says where the herbs are; a pan (or claw) left holding herbs is kept in `stranded` until it is
+seen empty again (`recheck`), and the cell serves no packet meanwhile.
+
+A dose id already answered is answered again, never dispensed twice; one the journal says was
+started before the node restarted is refused as of unknown outcome.
 """
 import dataclasses
 import threading
@@ -19,6 +26,7 @@ from claw_cell_node.retrieval import OURS, PAPER, HerbResult, fill_packet
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
 from dispense_common.journal import is_dose_id
+from vision_node.grasp_finder import NO_HERB_IN_VIEW
 
 # The action's result codes beyond the controller's (dispense_msgs/action/FillPacketWithHerb).
 DEVICE_FAULT, INVALID_GOAL, VISION_FAILED, OUTCOME_UNKNOWN = 50, 53, 54, 55
@@ -52,6 +60,7 @@ class PacketOutcome:
     grasps: int = 0
     device_time_s: float = 0.0
     container_tag: str = ""
+    poured: bool = False  # the packet holds what was weighed for it
 
 
 @dataclasses.dataclass
@@ -78,6 +87,8 @@ class PacketFiller:
         self.store_model = store_model
         self.log = log
         self.herb: _Herb | None = None  # the herb in progress, its drawer open
+        # What a failure left where it must not stay ("pan", "claw"): reason -> what to do about it.
+        self.stranded: dict[str, str] = {}
         self._finished: dict[str, PacketOutcome] = {}
 
     def fill(self, req: PacketRequest, cancel: threading.Event,
@@ -97,6 +108,8 @@ class PacketFiller:
                 raise DeviceError(INVALID_GOAL, f"goal {req.dose_id!r} for {req.drawer!r} (method {req.method!r}, "
                                                 f"{req.target_g} g within {req.threshold_g} g) is not one "
                                                 "this cell can serve")
+            if self.stranded:
+                raise DeviceError(DEVICE_FAULT, "not dispensed: " + "; ".join(self.stranded.values()))
             model = self.model_for(req.herb_code, req.method)
             self.journal.start(req.dose_id)
             ours = req.method == "ours"
@@ -129,6 +142,7 @@ class PacketFiller:
             packet, herb.carried = fill_packet(cell, herb.drawer, req.target_g, req.packet_index, model, strategy,
                                                req.dose_id, herb.carried, req.last_packet, herb.result)
             cell.settle_all()
+            out.poured = True
             feedback(PHASE_POURING, packet.grasps, packet.reading_g)
             out.measured_g = packet.reading_g
             out.grasps = packet.grasps
@@ -144,12 +158,12 @@ class PacketFiller:
             out.error_code = exc.code if exc.code < DEVICE_FAULT or exc.code in (VISION_FAILED, INVALID_GOAL) \
                 else DEVICE_FAULT
             out.error_msg = f"claw cell, {req.herb} packet {req.packet_index}: {exc}"
-            self._make_safe(req)
+            self._after_failure(req, out)
         except Exception as exc:  # a defect of ours, not the device's: still make it safe and answer
             out.error_code = DEVICE_FAULT
             out.error_msg = f"claw cell, {req.herb} packet {req.packet_index}: internal error {exc!r}"
             self.log("error", out.error_msg)
-            self._make_safe(req)
+            self._after_failure(req, out)
         out.device_time_s = max(0.0, self._status_t() - start_t)
         self._finished[req.dose_id] = out
         return out
@@ -158,8 +172,56 @@ class PacketFiller:
         # What a failed packet left on the pan must not go into another herb's packet.
         left = self.driver.weigh().grams
         if left > PAN_EMPTY_G:
+            self.stranded["pan"] = pan_text(f"{left:.1f} g left by an earlier failure")
             raise DeviceError(DEVICE_FAULT, f"the pan still holds {left:.1f} g left by an earlier "
                                             f"failure; empty it before dispensing {req.herb}")
+
+    def recheck(self) -> dict[str, str]:
+        """Between goals: which of the `stranded` conditions are mended now (reason: how that was
+        seen); they are dropped from it. Raises DeviceError when the controller cannot tell."""
+        mended = {}
+        if "pan" in self.stranded:
+            grams = self.driver.weigh().grams
+            if grams <= PAN_EMPTY_G:
+                mended["pan"] = f"claw cell: the pan weighs {grams:.1f} g, empty again"
+        if "claw" in self.stranded and self.driver.status().holding == 0:
+            mended["claw"] = "claw cell: the claw holds no herbs again"
+        for reason in mended:
+            del self.stranded[reason]
+        return mended
+
+    def _after_failure(self, req: PacketRequest, out: PacketOutcome) -> None:
+        """Make the cell safe, then say what the packet weighed and where it is."""
+        herb = self.herb
+        packet = herb.result.packets[-1] if herb is not None and herb.result.packets else None
+        if packet is not None and packet.packet != req.packet_index:
+            packet = None  # this packet's loop never began
+        self._make_safe(req)
+        try:
+            holding = self.driver.status().holding
+        except DeviceError:
+            holding = 0  # the controller does not answer: the packet's own error says so
+        if holding:
+            self.stranded["claw"] = (f"claw cell: the claw holds {holding} pieces of {req.herb} it could not put "
+                                     f"back into {req.drawer}: take them out of the claw; the cell serves again "
+                                     "once it holds none")
+            out.error_msg += f"; the claw still holds {holding} pieces of {req.herb}"
+        if packet is None:
+            return
+        out.grasps = packet.grasps
+        if out.poured:
+            out.error_msg += f"; packet {req.packet_index} holds the {out.measured_g:.1f} g weighed for it"
+            return
+        try:
+            grams = self.driver.weigh().grams
+        except DeviceError as exc:
+            grams = packet.reading_g  # its last reading: nothing has left the pan since
+            out.error_msg += f"; the pan could not be weighed again ({exc})"
+        out.measured_g = max(grams, 0.0)
+        if grams > PAN_EMPTY_G:
+            out.error_msg += (f"; {grams:.1f} g of {req.herb} weighed for it are on the pan, not in packet "
+                              f"{req.packet_index}: take them off the pan by hand")
+            self.stranded["pan"] = pan_text(f"{grams:.1f} g of {req.herb} that {req.dose_id} did not pour")
 
     def _status_t(self) -> float:
         try:
@@ -182,3 +244,18 @@ class PacketFiller:
                 step()
             except DeviceError as exc:
                 self.log("error", f"making the claw cell safe after {req.dose_id}: {exc}")
+
+
+def pan_text(what: str) -> str:
+    return (f"claw cell: the pan holds {what}: take them off the pan by hand; the cell serves again once "
+            "the pan weighs empty")
+
+
+def vision_error(drawer: str, reason: str) -> DeviceError:
+    """The error of a grasp point the vision could not give (`reason`: its answer's message). A
+    camera that sees no herb at all in the open drawer means the drawer has run empty, whatever
+    the book says: EMPTY, on which the master takes the drawer's stock to zero."""
+    if NO_HERB_IN_VIEW in reason:
+        return DeviceError(errors.EMPTY, f"{drawer} looks empty to the camera ({reason}); if herbs are still "
+                                         "in it, check the herb's HSV range in the vision's drawer file")
+    return DeviceError(VISION_FAILED, f"vision: {reason}")

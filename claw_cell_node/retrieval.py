@@ -65,6 +65,16 @@ PAPER = Strategy()
 # fewest grasps on dispensing seeds apart from the benchmark's (201-206: 0.7 / 0.8 / 1.0 g gave
 # 0.39 / 0.42 / 0.55 g worst herb at 1.91 / 1.82 / 1.58 grasps per packet).
 OURS = Strategy(threshold_g=0.8, learn=True, overlap=True, skip_futile=True)
+# A drawer running out says so (the controller's EMPTY) only once its last piece is gone; before
+# that each grasp brings up a few stray pieces. SCANT_GRASPS grasps in a row that each bring up
+# less than SCANT_SHARE of the grams they were sized for end the packet as EMPTY, rather than
+# pour it short or empty after max_cycles as if it were dispensed. On the full drawers of
+# bench/herb.py (1332 grasps, every side and threshold) 8 grasps brought less than a quarter and
+# never two in a row; a drawer holding 3.5 g ends its first packet at the third grasp. A drawer
+# dug into craters where the camera keeps sending the claw yields as little, and is no more
+# serviceable: the message says so too.
+SCANT_SHARE = 0.25
+SCANT_GRASPS = 3
 
 
 @dataclass
@@ -75,7 +85,7 @@ class PacketResult:
     grasps: int  # claw cycles from the drawer
     removals: int  # claw cycles from the pan
     started: float
-    finished: float
+    finished: float  # 0 while the packet is being filled
     within: bool  # the reading was inside the threshold when poured
 
     @property
@@ -118,20 +128,22 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
                 out: HerbResult) -> tuple[PacketResult, bool]:
     """Fill one packet from the open drawer. `carried`: the claw holds what it took back from the
     previous packet's pan, which goes onto this pan first. On the `last` packet the excess the
-    claw takes back goes home to the drawer. Returns the packet's result (also appended to
-    `out.packets`) and whether the claw now carries herbs to the next packet."""
-    started = cell.now()
-    grasps = removals = 0
-    reading = 0.0
+    claw takes back goes home to the drawer. Returns the packet's result and whether the claw now
+    carries herbs to the next packet. The result is appended to `out.packets` before the first
+    step and kept current, so after a failure it says the grasps made and the last pan reading.
+    A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS)."""
+    result = PacketResult(packet, target_g, 0.0, 0, 0, cell.now(), 0.0, False)
+    out.packets.append(result)
     if carried:
         cell.place()
-        reading = cell.weigh(park_over=drawer if strategy.overlap else None)
+        result.reading_g = cell.weigh(park_over=drawer if strategy.overlap else None)
         carried = False
     holding = False  # the claw holds what it took back from this packet's pan
+    scant, scant_g = 0, 0.0  # grasps in a row that brought up next to nothing, and their grams
     while True:
-        error = reading - target_g
-        within = abs(error) <= strategy.threshold_g
-        if within or grasps + removals >= strategy.max_cycles:
+        error = result.reading_g - target_g
+        result.within = abs(error) <= strategy.threshold_g
+        if result.within or result.cycles >= strategy.max_cycles:
             break
         if strategy.skip_futile and error < 0 and _smallest_grasp_g(model) - (-error) > -error:
             break
@@ -139,22 +151,28 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             cell.return_to(drawer)
             holding = False
         if error < 0:
-            reading = _grasp_more(cell, drawer, -error, reading, model, strategy, out)
-            grasps += 1
+            before = result.reading_g
+            result.reading_g = _grasp_more(cell, drawer, -error, before, model, strategy, out)
+            result.grasps += 1
+            gain = result.reading_g - before
+            scant, scant_g = (scant + 1, scant_g + gain) if gain < SCANT_SHARE * -error else (0, 0.0)
+            if scant >= SCANT_GRASPS:
+                raise DeviceError(errors.EMPTY, f"{drawer} yields next to nothing: {scant} grasps in a row brought "
+                                                f"up {scant_g:.1f} g between them; it is empty or nearly so (or its "
+                                                "herbs lie heaped out of the claw's reach: rake it level)")
         else:
             # Whether the claw holds herbs is the controller's word, not the pan's drop: a
             # fragment the scale's 0.1 g step hides is still in the jaws.
             holding = cell.remove(strategy.remove_gain * error)
-            reading = cell.weigh()
-            removals += 1
+            result.reading_g = cell.weigh()
+            result.removals += 1
     # Keep the last packet's excess for the drawer, an earlier packet's for the next pan.
     cell.pour(packet, dose, wait=not (strategy.overlap and not last))
     carried = holding
     if carried and last:
         cell.return_to(drawer)
         carried = False
-    result = PacketResult(packet, target_g, reading, grasps, removals, started, cell.now(), within)
-    out.packets.append(result)
+    result.finished = cell.now()
     return result, carried
 
 

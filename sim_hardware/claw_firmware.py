@@ -237,8 +237,23 @@ class ClawFirmware:
                 d.physics.put_back(portion, DRAWER_W_MM / 2, DRAWER_L_MM / 2, spread_mm=40.0)
         elif kind == "level":
             self._physical(params["drawer"]).physics.level()
+        elif kind == "pan_emptied":  # not a fault: a person takes the herbs off the pan by hand
+            pan, self.world.pan = self.world.pan, None
+            if pan is not None and len(pan):
+                self._cell_to(self._t)
+                self.cell.add_mass(-pan.grams)
+                self._by_hand(pan)
+            self._last_weigh = (self._last_weigh[0], False)
+        elif kind == "claw_emptied":  # a person takes the herbs out of the claw
+            held, self.world.held = self.world.held, None
+            if held is not None and len(held):
+                self._by_hand(held)
         else:
             raise ValueError(f"unknown injection {kind}")
+
+    def _by_hand(self, portion: Portion) -> None:
+        self._truth.append({"dose": "", "destination": "by hand", "true_g": round(portion.grams, 4),
+                            "herb": portion.herb, "t": round(self._t, 3)})
 
     # ---- scheduling ----------------------------------------------------------------------
     def _advance(self, group: str, t_end: float) -> None:

@@ -331,3 +331,18 @@ def test_a_blended_move_out_of_an_open_drawer_comes_down_only_once_clear_of_it(h
     leaving = [(a, b) for a, b, over_a, over_b in segments if over_a and not over_b]
     assert leaving and all(b[2] >= a[2] - 1e-6 for a, b in leaving), "came down while over the drawer"
     assert segments[-2][1][2] < TRAVEL_Z, "the scoop goes down into the pan after all"
+
+
+def test_a_person_empties_the_pan_and_the_claw_by_hand(host):
+    host.run("OPEN", drawer="d0")
+    host.run("GRASP", drawer="d0", x=70, y=85, width=60)
+    host.run("PLACE")
+    host.run("GRASP", drawer="d0", x=40, y=60, width=40)
+    on_pan, in_claw = host.fw.world.pan.grams, host.fw.world.held.grams
+    host.fw.truth()
+    host.fw.inject("pan_emptied")
+    host.fw.inject("claw_emptied")
+    assert float(host.run("WEIGH")["grams"]) == pytest.approx(0.0, abs=0.1)
+    assert host.fw.handle(0, "STATUS", {})["holding"] == "0"
+    assert [(t["destination"], t["true_g"]) for t in host.fw.truth()] == [
+        ("by hand", pytest.approx(on_pan, abs=1e-3)), ("by hand", pytest.approx(in_claw, abs=1e-3))]

@@ -5,6 +5,7 @@ dose), each leaving the claw empty and the drawer closed."""
 import json
 import threading
 
+import numpy as np
 import pytest
 
 from claw_cell_node import calibration, packets
@@ -13,9 +14,12 @@ from claw_cell_node.packets import PacketFiller, PacketRequest
 from claw_cell_node.retrieval import Scan
 from dispense_common import errors
 from dispense_common.device import SimBackend
+from dispense_common.errors import DeviceError
 from dispense_common.journal import DoseJournal
 from dispense_msgs.action import FillPacketWithHerb
 from sim_hardware.claw_firmware import ClawFirmware, default_drawers
+from sim_hardware.herbs import HERBS
+from vision_node import grasp_finder
 
 SHIPPED = json.loads(open("config/claw_calibration.json").read())
 DRAWER = default_drawers()[0]  # d0: Dwarf Lilyturf Tuber
@@ -205,6 +209,130 @@ def test_a_pan_fault_while_the_arm_parks_still_closes_the_drawer(tmp_path):
         driver.close()
 
 
+def failing_locate(fail_at: int, error):
+    """The fake locate, raising `error` on its `fail_at`-th call (1 = the first grasp's image)."""
+    calls = [0]
+
+    def locate_or_fail(*args):
+        calls[0] += 1
+        if calls[0] == fail_at:
+            raise error
+        return locate(*args)
+    return locate_or_fail
+
+
+def pan_truth(driver) -> float:
+    pan = driver.backend.firmware.world.pan
+    return pan.grams if pan is not None else 0.0
+
+
+def test_a_packet_that_fails_with_herbs_on_the_pan_records_them_and_says_where_they_are(cell):
+    """30 g of lilyturf takes two grasps; the second grasp's image fails after the first is on the pan."""
+    filler, driver, _, _ = cell
+    filler.locate = failing_locate(2, packets.vision_error("d0", "d0: camera capture failed: no answer"))
+    out = filler.fill(request(0, target_g=30.0), threading.Event())
+    assert out.error_code == packets.VISION_FAILED, out.error_msg
+    assert out.grasps == 1 and out.measured_g > 10.0
+    assert out.measured_g == pytest.approx(pan_truth(driver), abs=0.3)  # every gram weighed is on record
+    assert f"{out.measured_g:.1f} g of Dwarf Lilyturf Tuber weighed for it are on the pan, not in packet 0" \
+        in out.error_msg
+    assert out.container_tag == DRAWER["tag"] and not out.poured
+    assert_safe(driver)
+    assert "take them off the pan" in filler.stranded["pan"]
+
+
+def test_a_cancelled_packet_records_what_is_on_the_pan(cell):
+    filler, driver, _, _ = cell
+    cancel = threading.Event()
+
+    def cancel_at_second_image(*args):  # the cancel comes as the second grasp is on its way
+        if len(driver.backend.firmware.world.packets) == 0 and pan_truth(driver) > 0:
+            cancel.set()
+        return locate(*args)
+    filler.locate = cancel_at_second_image
+    out = filler.fill(request(0, target_g=30.0), cancel)
+    assert out.error_code == errors.CANCELLED, out.error_msg
+    assert out.grasps >= 1 and out.measured_g == pytest.approx(pan_truth(driver), abs=0.3) and out.measured_g > 0
+    assert "on the pan, not in packet 0" in out.error_msg
+    assert_safe(driver)
+
+
+def test_herbs_left_on_the_pan_stop_the_cell_until_the_pan_is_emptied(cell):
+    filler, driver, _, _ = cell
+    filler.locate = failing_locate(2, packets.vision_error("d0", "d0: camera capture failed: no answer"))
+    assert filler.fill(request(0, target_g=30.0), threading.Event()).error_code == packets.VISION_FAILED
+    filler.locate = locate
+    t = driver.status().t
+    refused = filler.fill(request(0, dose_id="RX-2/0/0/0", last_packet=True), threading.Event())
+    assert refused.error_code == packets.DEVICE_FAULT and refused.error_msg.count("not dispensed: claw cell: "
+                                                                                  "the pan holds") == 1
+    assert refused.measured_g == 0.0 and driver.status().open == "-"
+    assert filler.recheck() == {} and "pan" in filler.stranded  # still on it
+    assert driver.status().t - t < 5.0  # nothing but weighing the pan
+    driver.backend.firmware.inject("pan_emptied")  # a person takes the herbs off the pan
+    assert list(filler.recheck()) == ["pan"] and filler.stranded == {}
+    again = filler.fill(request(0, dose_id="RX-3/0/0/0", last_packet=True), threading.Event())
+    assert again.error_code == 0 and abs(again.measured_g - 9.4) <= 2.0, again.error_msg
+
+
+def test_a_claw_that_cannot_put_its_herbs_back_stops_the_cell_until_emptied(cell):
+    filler, driver, _, _ = cell
+    filler.locate = failing_locate(2, packets.vision_error("d0", "d0: camera capture failed: no answer"))
+    returns = driver.return_to_drawer
+
+    def jammed(drawer, **kwargs):
+        raise DeviceError(errors.STALL, "stall", command="RETURN")
+    # Ours takes the next grasp's image on the way to the pan: the first grasp is still in the claw.
+    driver.return_to_drawer = jammed
+    out = filler.fill(request(0, method="ours", threshold_g=0.8, target_g=30.0), threading.Event())
+    driver.return_to_drawer = returns
+    assert out.error_code == packets.VISION_FAILED and out.measured_g == 0.0
+    assert "the claw still holds" in out.error_msg and "take them out of the claw" in filler.stranded["claw"]
+    assert list(filler.stranded) == ["claw"]
+    driver.backend.firmware.inject("claw_emptied")
+    assert "claw" in filler.recheck() and "claw" not in filler.stranded
+
+
 def test_every_packet_names_its_drawers_tag(cell):
     filler, _, _, _ = cell
     assert [filler.fill(request(n), threading.Event()).container_tag for n in (0, 1)] == [DRAWER["tag"]] * 2
+
+
+def test_a_drawer_that_runs_out_ends_the_packet_as_empty_with_its_grams_on_the_pan(tmp_path):
+    """Whatever the book says, the drawer holds 12 g: a thin layer, each grasp brings up a few pieces."""
+    drawers = [dict(d, stock=12.0) if d["id"] == "d0" else d for d in default_drawers()]
+    driver = ClawDriver(SimBackend(ClawFirmware(drawers, seed=3)))
+    driver.open()
+    driver.home()
+    driver.tare()
+    filler = PacketFiller(driver, locate, SLOTS, DoseJournal(tmp_path / "claw.doses"),
+                          lambda code, method: calibration.model_from_dict(SHIPPED[code][method]),
+                          lambda code, model: None, lambda level, text: None)
+    try:
+        out = filler.fill(request(0), threading.Event())
+        assert out.error_code == errors.EMPTY, out.error_msg
+        assert "d0 yields next to nothing" in out.error_msg and out.grasps == 3
+        assert out.measured_g == pytest.approx(pan_truth(driver), abs=0.3) and out.measured_g > 0.5
+        assert "on the pan, not in packet 0" in out.error_msg and "pan" in filler.stranded
+        assert driver.backend.firmware.world.packets == {}  # nothing poured short as if dispensed
+        assert_safe(driver)
+    finally:
+        driver.close()
+
+
+def test_a_camera_that_sees_no_herb_reports_the_drawer_empty():
+    blank = np.zeros((480, 640, 3), np.uint8)
+    herb = HERBS["dwarf_lilyturf_tuber"]
+    with pytest.raises(ValueError) as seen:
+        grasp_finder.find_grasp(blank, blank, None, None, herb.hsv_lo, herb.hsv_hi, (40, 40), (100.0, 300.0))
+    empty = packets.vision_error("d0", f"d0: {seen.value}")  # as the vision node answers
+    assert empty.code == errors.EMPTY and "d0 looks empty to the camera" in str(empty)
+    assert packets.vision_error("d0", "no answer").code == packets.VISION_FAILED
+
+
+def test_a_drawer_the_camera_sees_empty_mid_packet_ends_it_as_empty(cell):
+    filler, driver, _, _ = cell
+    filler.locate = failing_locate(2, packets.vision_error("d0", f"d0: {grasp_finder.NO_HERB_IN_VIEW}: ..."))
+    out = filler.fill(request(0, target_g=30.0), threading.Event())
+    assert out.error_code == errors.EMPTY and out.grasps == 1
+    assert out.measured_g == pytest.approx(pan_truth(driver), abs=0.3) and "on the pan" in out.error_msg

@@ -2,7 +2,7 @@
 import pytest
 
 from claw_cell_node import calibration as cal
-from claw_cell_node.retrieval import OURS, PAPER, Scan, dispense_herb
+from claw_cell_node.retrieval import OURS, PAPER, HerbResult, Scan, dispense_herb, fill_packet
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
 
@@ -135,7 +135,6 @@ def test_paper_strategy_does_not_change_its_equation():
 
 
 def test_fill_packet_one_goal_at_a_time_like_the_node():
-    from claw_cell_node.retrieval import HerbResult, fill_packet
     cell = ScriptedCell([12.5, 5.5])
     out = HerbResult("d0")
     first, carried = fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, False, out)
@@ -192,3 +191,36 @@ def test_a_device_error_mid_herb_still_closes_the_drawer_and_is_what_is_raised()
         dispense_herb(cell, "d0", 9.0, [0, 1], MODEL, PAPER)
     assert raised.value.code == errors.STALL  # not the close's error
     assert closes == ["d0"]
+
+
+def test_grasps_that_bring_up_next_to_nothing_end_the_packet_as_an_empty_drawer():
+    """A drawer running out: each grasp brings up a few pieces (or none) of the grams asked."""
+    cell = ScriptedCell([0.4, 0, 0.3])
+    out = HerbResult("d0")
+    with pytest.raises(DeviceError) as raised:
+        fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, False, out)
+    assert raised.value.code == errors.EMPTY and "d0 yields next to nothing" in str(raised.value)
+    assert "pour" not in names(cell)  # not poured short as if dispensed
+    (packet,) = out.packets  # what it had come to, for the record
+    assert packet.grasps == 3 and packet.reading_g == pytest.approx(0.7)
+
+
+def test_a_scant_grasp_between_good_ones_is_no_empty_drawer():
+    cell = ScriptedCell([1.0, 0, 3.0, 0.5, 1.0, 3.0])
+    out = dispense_herb(cell, "d0", 9.0, [0], MODEL, PAPER)
+    assert out.packets[0].grasps == 6 and cell.packets[0] == pytest.approx(8.5)
+
+
+def test_a_failure_mid_packet_leaves_the_grasps_made_and_the_last_reading():
+    cell = ScriptedCell([5.0, 3.5])
+    scans = cell.scan
+
+    def second_scan_fails(drawer, width_mm):
+        if len([e for e in cell.log if e[0] == "scan"]) == 1:
+            raise DeviceError(54, "vision: no answer")
+        return scans(drawer, width_mm)
+    cell.scan = second_scan_fails
+    out = HerbResult("d0")
+    with pytest.raises(DeviceError):
+        fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, False, out)
+    assert (out.packets[0].grasps, out.packets[0].reading_g) == (1, 5.0)

@@ -1,0 +1,81 @@
+"""A claw cell whose packet failed with herbs on its pan is out of service (FAULT, so the master
+sends it nothing) until the pan weighs empty again, and names the herbs in the failed packet's
+result. One claw cell node over the simulated claw controller in process, on a domain of its own;
+the vision and the master's calibration service are stood in for."""
+import threading
+import time
+import types
+
+import pytest
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+
+from claw_cell_node.node import ClawCellNode
+from claw_cell_node.packets import vision_error
+from claw_cell_node.retrieval import Scan
+from dispense_common import errors
+from dispense_msgs.action import FillPacketWithHerb
+from dispense_msgs.msg import DeviceStatus
+from tests.ros_graph import fresh_domain_id, wait_until
+
+pytestmark = pytest.mark.timeout(120)
+Goal = FillPacketWithHerb.Goal
+
+
+def fill(node, dose_id: str, target_g: float):
+    goal = Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], herb="Chinese Angelica",
+                herb_code="DANGGUI", drawer="drawer_4", expected_tag="DR-4", packet_index=0, first_packet=True,
+                last_packet=True, target_g=target_g, threshold_g=2.0)
+    handle = types.SimpleNamespace(request=goal, publish_feedback=lambda feedback: None)
+    return node._fill(goal, handle, threading.Event())
+
+
+def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emptied(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    node = ClawCellNode(context=context, namespace="/claw_cell", parameter_overrides=[
+        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
+        Parameter("sim_device", value="claw_cell"), Parameter("sim_rate", value=60.0),
+        Parameter("autostart", value=False), Parameter("state_dir", value=str(tmp_path)),
+        Parameter("recheck_period_s", value=0.2)])
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        # A master without a calibration of the herb, which takes the refined one.
+        node.calibrations.fetch, node.calibrations.save = (lambda code: {}), (lambda code, model: None)
+        images, camera_fails = [], [True]
+
+        def locate(*args):  # a new point of the drawer each time, as the camera would find them
+            images.append(args)
+            if len(images) == 3 and camera_fails[0]:  # one grasp on the pan, the second in the claw
+                raise vision_error("drawer_4", "drawer_4: camera capture failed: no answer")
+            n = len(images)
+            return Scan(35.0 + 35.0 * (n % 3), 45.0 + 40.0 * (n // 3 % 3), 1.0, 25.0)
+        node.packets.locate = locate
+        result = fill(node, "RX-A/0/0/0", 40.0)  # two grasps or more
+        assert result.error_code == FillPacketWithHerb.Result.VISION_FAILED, result.error_msg
+        assert result.grasps == 1 and result.measured_g > 5.0 and result.container_tag == "DR-4"
+        assert "on the pan, not in packet 0" in result.error_msg
+        assert node.state == DeviceStatus.FAULT and "the pan holds" in node.last_error
+        assert node.last_error_code == errors.DEVICE_FAULT
+        time.sleep(1.0)  # several re-checks: the pan still holds them
+        assert node.state == DeviceStatus.FAULT
+
+        node.backend.firmware.inject("pan_emptied")  # a person takes them off the pan
+        assert wait_until(lambda: node.state != DeviceStatus.FAULT, 30.0), node.last_error
+        assert node.last_error == ""
+        camera_fails[0] = False
+        again = fill(node, "RX-B/0/0/0", 9.4)
+        assert again.error_code == 0 and abs(again.measured_g - 9.4) <= 2.0, again.error_msg
+        node.trigger_deactivate()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        spinner.join(timeout=5)
