@@ -217,7 +217,10 @@ class PacketFiller:
         except DeviceError as exc:
             grams = packet.reading_g  # its last reading: nothing has left the pan since
             out.error_msg += f"; the pan could not be weighed again ({exc})"
-        out.measured_g = max(grams, 0.0)
+        # Before this packet has weighed herbs onto the pan, a reading within the empty pan's band is
+        # the load cell's noise, not grams of the packet.
+        if grams > PAN_EMPTY_G or packet.reading_g > 0:
+            out.measured_g = max(grams, 0.0)
         if grams > PAN_EMPTY_G:
             out.error_msg += (f"; {grams:.1f} g of {req.herb} weighed for it are on the pan, not in packet "
                               f"{req.packet_index}: take them off the pan by hand")

@@ -336,3 +336,14 @@ def test_a_drawer_the_camera_sees_empty_mid_packet_ends_it_as_empty(cell):
     out = filler.fill(request(0, target_g=30.0), threading.Event())
     assert out.error_code == errors.EMPTY and out.grasps == 1
     assert out.measured_g == pytest.approx(pan_truth(driver), abs=0.3) and "on the pan" in out.error_msg
+
+
+def test_a_drawer_found_empty_at_the_first_grasp_records_no_grams(cell):
+    """The empty pan reads a little above zero (its zero drifts): that is no herb of the packet."""
+    filler, driver, _, _ = cell
+    driver.backend.firmware.inject("empty", drawer="d0")
+    driver.backend.firmware.inject("loadcell_drift", g_per_s=0.005)
+    out = filler.fill(request(0), threading.Event())
+    assert out.error_code == errors.EMPTY and out.measured_g == 0.0 and out.grasps == 0, out
+    assert 0.05 < driver.weigh().grams <= packets.PAN_EMPTY_G and filler.stranded == {}
+    assert_safe(driver)
