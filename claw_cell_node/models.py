@@ -20,8 +20,8 @@ from dispense_common.errors import DeviceError
 
 
 class ModelStore:
-    """`fetch(herb_code)` gives the master's calibrations of a herb as {method: params} ({} when
-    it has none), or None when it did not answer; `save(herb_code, model)` stores a refined one
+    """`fetch(herb_code, method)` gives the master's calibration of a herb by that method as
+    {method: params} ({} when it has none), or None when it did not answer; `save(herb_code, model)` stores a refined one
     in the master's database; `log(level, text)` is the node's logger."""
 
     def __init__(self, fetch: Callable[[str], dict | None], save: Callable, shipped_file: str,
@@ -38,7 +38,7 @@ class ModelStore:
         cached = self.models.get(code)
         if cached is not None and cached.method == method:
             return cached
-        stored = self.fetch(code)
+        stored = self.fetch(code, method)
         params = (stored or {}).get(method)
         if params is None:
             shipped = json.loads(pathlib.Path(self.shipped_file).read_text(encoding="utf-8"))

@@ -144,8 +144,8 @@ class ClawCellNode(DeviceNode):
             self.clear_fault(reason, text)
 
     # -- calibration --------------------------------------------------------------------
-    def _fetch_calibration(self, code: str) -> dict | None:
-        answer = self._call(self._get_cal, GetClawCalibration.Request(herb=code), 10.0)
+    def _fetch_calibration(self, code: str, method: str) -> dict | None:
+        answer = self._call(self._get_cal, GetClawCalibration.Request(herb=code, method=method), 10.0)
         if answer is None:
             return None
         return {answer.calibration.method: json.loads(answer.calibration.params_json)} if answer.found else {}

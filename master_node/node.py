@@ -420,7 +420,7 @@ class MasterNode(Node):
 
     def _get_calibration(self, request, response):
         found = self.formulary.lookup(request.herb)
-        stored = self.formulary.get_claw_calibration(found.code) if found else None
+        stored = self.formulary.get_claw_calibration(found.code, request.method or None) if found else None
         response.found = stored is not None
         if stored is not None:
             method, params = stored

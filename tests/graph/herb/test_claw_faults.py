@@ -48,7 +48,7 @@ def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emp
         assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         # A master without a calibration of the herb, which takes the refined one.
-        node.calibrations.fetch, node.calibrations.save = (lambda code: {}), (lambda code, model: None)
+        node.calibrations.fetch, node.calibrations.save = (lambda code, method: {}), (lambda code, model: None)
         images, camera_fails = [], [True]
 
         def locate(*args):  # a new point of the drawer each time, as the camera would find them

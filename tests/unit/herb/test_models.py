@@ -23,9 +23,11 @@ class Master:
         self.asked = 0
         self.saved = []
 
-    def fetch(self, code):
+    def fetch(self, code, method):
         self.asked += 1
-        return self.stored.get(code, {}) if self.up else None
+        if not self.up:
+            return None
+        return {m: p for m, p in self.stored.get(code, {}).items() if m == method}
 
     def save(self, code, model):
         self.saved.append(code)
