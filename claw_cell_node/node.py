@@ -178,7 +178,8 @@ class ClawCellNode(DeviceNode):
                                           avoid_drawer_xy_mm=[float(c) for p in avoid_xy for c in p])
         answer = self._call(self._vision, request, 30.0)
         if answer is None or not answer.success:
-            raise vision_error(drawer, answer.message if answer else "no answer")
+            raise vision_error(drawer, answer.message if answer else "no answer",
+                               answer is not None and answer.no_herb_in_view)
         return Scan(answer.drawer_x_mm, answer.drawer_y_mm, answer.fill_fraction, answer.bed_mm)
 
     # -- action -------------------------------------------------------------------------

@@ -26,7 +26,6 @@ from claw_cell_node.retrieval import OURS, PAPER, HerbResult, fill_packet
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
 from dispense_common.journal import is_dose_id
-from vision_node.grasp_finder import NO_HERB_IN_VIEW
 
 # The action's result codes beyond the controller's (dispense_msgs/action/FillPacketWithHerb).
 DEVICE_FAULT, INVALID_GOAL, VISION_FAILED, OUTCOME_UNKNOWN = 50, 53, 54, 55
@@ -254,11 +253,12 @@ def pan_text(what: str) -> str:
             "the pan weighs empty")
 
 
-def vision_error(drawer: str, reason: str) -> DeviceError:
+def vision_error(drawer: str, reason: str, no_herb_in_view: bool = False) -> DeviceError:
     """The error of a grasp point the vision could not give (`reason`: its answer's message). A
-    camera that sees no herb at all in the open drawer means the drawer has run empty, whatever
-    the book says: EMPTY, on which the master takes the drawer's stock to zero."""
-    if NO_HERB_IN_VIEW in reason:
+    camera that sees no herb at all in the open drawer (`no_herb_in_view`) means the drawer has
+    run empty, whatever the book says: EMPTY, on which the master takes the drawer's stock to
+    zero."""
+    if no_herb_in_view:
         return DeviceError(errors.EMPTY, f"{drawer} looks empty to the camera ({reason}); if herbs are still "
                                          "in it, check the herb's HSV range in the vision's drawer file")
     return DeviceError(VISION_FAILED, f"vision: {reason}")

@@ -17,7 +17,8 @@ from vision_node.stereo import Intrinsics
 BLUR_KSIZE = 5  # assumption: removes sensor noise without merging neighbouring pieces
 # How a FindGraspRegion answer that saw no herb at all begins its reason (after the drawer's id):
 # the claw cell reads it as a drawer run empty (claw_cell_node.cell.vision_error).
-NO_HERB_IN_VIEW = "no herb in view"
+class NoHerbInView(ValueError):
+    """None of the herb's colour range is in view: the drawer is empty, or the range is wrong."""
 
 
 @dataclass
@@ -126,7 +127,7 @@ def find_grasp(left: np.ndarray, right: np.ndarray, k: Intrinsics, camera_to_arm
         rois = [max(rois, key=clearance)]
     roi, fill = rois[0]
     if fill <= 0:
-        raise ValueError(f"{NO_HERB_IN_VIEW}: the drawer is empty, or its HSV range does not match the herb")
+        raise NoHerbInView("no herb in view: the drawer is empty, or its HSV range does not match the herb")
     gl = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
     gr = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
     min_disp = int(np.floor(stereo.disparity_from_depth(depth_range_mm[1], k)))

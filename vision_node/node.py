@@ -33,6 +33,7 @@ from dispense_tools import diagnostics
 from dispense_tools.clock_thread import ClockThread
 from dispense_tools.spin import spin
 from master_node.formulary import DATA_DIR
+from vision_node.grasp_finder import NoHerbInView
 from vision_node.locate import locate
 from vision_node.stereo import Intrinsics
 
@@ -204,6 +205,7 @@ class VisionNode(Node):
                            avoid_xy=list(zip(request.avoid_drawer_xy_mm[0::2], request.avoid_drawer_xy_mm[1::2])))
         except (RuntimeError, ValueError) as exc:
             response.success, response.message = False, f"{request.drawer}: {exc}"
+            response.no_herb_in_view = isinstance(exc, NoHerbInView)
             self.get_logger().error(response.message)
             return response
         t = found.target

@@ -46,3 +46,29 @@ def test_a_request_gets_a_left_and_right_image_of_one_stamp():
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_an_open_drawer_with_no_herb_in_view_is_answered_as_such():
+    """The claw cell takes that answer for a drawer run empty (EMPTY: the master zeroes its stock),
+    any other failure for a vision fault."""
+    from dispense_msgs.srv import FindGraspRegion
+    from sim_hardware.host_node import camera_info
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    node = VisionNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("capture_service", value="")])
+    try:
+        k = {"f": 800.0, "u0": 320.0, "v0": 240.0, "baseline_mm": 60.0, "width": 640, "height": 480}
+        for side in ("left", "right"):
+            node._on_info(side, camera_info(k, side, Time()))
+        blank = Image(encoding="bgr8", height=480, width=640, step=640 * 3, data=bytes(640 * 480 * 3))
+        node._fresh_pair = lambda: (blank, blank)
+        request = FindGraspRegion.Request(drawer=sorted(node.drawers)[0], claw_width_mm=60.0,
+                                          joint_angles_deg=[0.0, 0.0, 0.0], platform_xyz_mm=[0.0, 0.0, 0.0])
+        response = node._answer(request, FindGraspRegion.Response())
+        assert not response.success and response.no_herb_in_view, response.message
+        request.platform_xyz_mm = [0.0]
+        assert not node._answer(request, FindGraspRegion.Response()).no_herb_in_view
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

@@ -323,16 +323,16 @@ def test_a_drawer_that_runs_out_ends_the_packet_as_empty_with_its_grams_on_the_p
 def test_a_camera_that_sees_no_herb_reports_the_drawer_empty():
     blank = np.zeros((480, 640, 3), np.uint8)
     herb = HERBS["dwarf_lilyturf_tuber"]
-    with pytest.raises(ValueError) as seen:
+    with pytest.raises(grasp_finder.NoHerbInView) as seen:  # the vision node answers no_herb_in_view
         grasp_finder.find_grasp(blank, blank, None, None, herb.hsv_lo, herb.hsv_hi, (40, 40), (100.0, 300.0))
-    empty = packets.vision_error("d0", f"d0: {seen.value}")  # as the vision node answers
+    empty = packets.vision_error("d0", f"d0: {seen.value}", no_herb_in_view=True)
     assert empty.code == errors.EMPTY and "d0 looks empty to the camera" in str(empty)
     assert packets.vision_error("d0", "no answer").code == packets.VISION_FAILED
 
 
 def test_a_drawer_the_camera_sees_empty_mid_packet_ends_it_as_empty(cell):
     filler, driver, _, _ = cell
-    filler.locate = failing_locate(2, packets.vision_error("d0", f"d0: {grasp_finder.NO_HERB_IN_VIEW}: ..."))
+    filler.locate = failing_locate(2, packets.vision_error("d0", "d0: no herb in view: ...", no_herb_in_view=True))
     out = filler.fill(request(0, target_g=30.0), threading.Event())
     assert out.error_code == errors.EMPTY and out.grasps == 1
     assert out.measured_g == pytest.approx(pan_truth(driver), abs=0.3) and "on the pan" in out.error_msg
