@@ -7,3 +7,4 @@
     vision_service: find_grasp_region
     telemetry_hz: 5.0         # while it works
     idle_telemetry_hz: 1.0    # at rest
+    recheck_period_s: 2.0     # how often a cell with herbs left on its pan weighs it again
