@@ -38,6 +38,15 @@ let through reaches the target (so that a 50 Hz fine stream need not overshoot t
 at max 0.22 g on the reference powder, and at 25 Hz granule's max rose to 0.29 g with 1.3
 top-ups a dose, since the coarse powder the pipe keeps after such a stop comes out with the top-up.
 
+Also tried and not kept (seeds 11, 0, 1, 2): declaring a dose done at the fine feed's stop when
+the fitted reading there is within 0.04 g of the target, the firmware then waiting out the
+pipe's slide before its final reading: reference 0.395 g/s at max 0.067 g, granule 0.858 g/s,
+fine_extract 0.279 g/s (0.381, 0.832, 0.270 as shipped), and 0.408 g/s on the reference powder
+when stops during the coarse stream's landing commit too (granule's max 0.153 g). Most of what
+it wins is the wait for the slide, which the dose still spends before its reading is final, so
+the cell's cycle gains a fraction of what the counted time does; the rate counted here is meant
+to be the cycle's.
+
 Also tried and not kept: a controller with no fine feed. It counts the steps it has made and
 predicts what is in flight from a per-dose fit of the landed grams against the steps of one lead
 earlier. The fit uses the bed's slow-down curve, learned per powder, and the lead, read off the
