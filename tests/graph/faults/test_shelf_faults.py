@@ -9,15 +9,13 @@ import time
 import types
 
 import pytest
-import rclpy
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.parameter import Parameter
 
 from dispense_msgs.action import DispenseFromGallipot
 from dispense_msgs.msg import DeviceStatus
 from shelf_weigher_node.node import ShelfWeigherNode
-from tests.ros_graph import fresh_domain_id, wait_until
+from tests.graph.sim_device import active_device
+from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -31,19 +29,7 @@ def dose(shelf, dose_id: str):
 
 
 def test_a_shelf_serves_again_only_once_its_platform_is_homed_and_its_spoon_emptied(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    shelf = ShelfWeigherNode(context=context, namespace="/shelf_1", parameter_overrides=[
-        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
-        Parameter("sim_device", value="shelf_1"), Parameter("sim_rate", value=20.0),
-        Parameter("autostart", value=False), Parameter("state_dir", value=str(tmp_path))])
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
-    executor.add_node(shelf)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    try:
-        assert shelf.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        assert shelf.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0) as shelf:
         firmware = shelf.backend.firmware
         released = []
         shelf.sequence.bring_bowl = lambda *a: firmware.inject("stall", axis="platform", extra_load_n=500.0,
@@ -65,8 +51,3 @@ def test_a_shelf_serves_again_only_once_its_platform_is_homed_and_its_spoon_empt
         assert shelf.trigger_activate() == TransitionCallbackReturn.SUCCESS  # homed again
         assert shelf.state != DeviceStatus.FAULT and shelf.homed and shelf.last_error == ""
         shelf.trigger_deactivate()
-    finally:
-        executor.shutdown()
-        shelf.destroy_node()
-        rclpy.shutdown(context=context)
-        spinner.join(timeout=5)

@@ -7,10 +7,6 @@ import time
 import types
 
 import pytest
-import rclpy
-from rclpy.executors import MultiThreadedExecutor
-from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.parameter import Parameter
 
 from claw_cell_node.node import ClawCellNode
 from claw_cell_node.packets import vision_error
@@ -18,7 +14,8 @@ from claw_cell_node.retrieval import Scan
 from dispense_common import errors
 from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import DeviceStatus
-from tests.ros_graph import fresh_domain_id, wait_until
+from tests.graph.sim_device import active_device
+from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(120)
 Goal = FillPacketWithHerb.Goal
@@ -33,20 +30,7 @@ def fill(node, dose_id: str, target_g: float):
 
 
 def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emptied(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    node = ClawCellNode(context=context, namespace="/claw_cell", parameter_overrides=[
-        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
-        Parameter("sim_device", value="claw_cell"), Parameter("sim_rate", value=60.0),
-        Parameter("autostart", value=False), Parameter("state_dir", value=str(tmp_path)),
-        Parameter("recheck_period_s", value=0.2)])
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    try:
-        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
-        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    with active_device(ClawCellNode, "/claw_cell", "claw_cell", tmp_path, sim_rate=60.0, recheck_period_s=0.2) as node:
         # A master without a calibration of the herb, which takes the refined one.
         node.calibrations.fetch, node.calibrations.save = (lambda code, method: {}), (lambda code, model: None)
         images, camera_fails = [], [True]
@@ -74,8 +58,3 @@ def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emp
         again = fill(node, "RX-B/0/0/0", 9.4)
         assert again.error_code == 0 and abs(again.measured_g - 9.4) <= 2.0, again.error_msg
         node.trigger_deactivate()
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        spinner.join(timeout=5)
