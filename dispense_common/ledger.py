@@ -301,12 +301,12 @@ class Ledger:
         now = self._clock()
         text = json.dumps(received, ensure_ascii=False, sort_keys=True, default=str)
         with transaction(self._db):
+            # Stored afresh, not updated in place: the row's place (rowid) is the order the
+            # prescriptions came in, which the wall clock can step back on.
+            self._db.execute("DELETE FROM prescriptions WHERE id = ? AND state = 'rejected'", (prescription_id,))
             cur = self._db.execute(
-                "INSERT INTO prescriptions (id, received, state, reason, created, updated)"
-                " VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT(id) DO UPDATE SET received = excluded.received,"
-                " state = excluded.state, reason = excluded.reason, created = excluded.created,"
-                " updated = excluded.updated WHERE prescriptions.state = 'rejected'",
-                (prescription_id, text, state, reason, now, now))
+                "INSERT OR IGNORE INTO prescriptions (id, received, state, reason, created, updated)"
+                " VALUES (?, ?, ?, ?, ?, ?)", (prescription_id, text, state, reason, now, now))
             if cur.rowcount == 1 and state == "rejected":
                 self._db.execute("INSERT INTO rejections (prescription_id, received, reason, time)"
                                  " VALUES (?, ?, ?, ?)", (prescription_id, text, reason, now))
@@ -335,11 +335,11 @@ class Ledger:
         return _prescription_dict(row) if row else None
 
     def prescriptions(self, state: str | None = None) -> list[dict]:
+        """In the order they came (accepted ones by when they were accepted)."""
         if state is None:
-            rows = self._db.execute("SELECT * FROM prescriptions ORDER BY created, id")
+            rows = self._db.execute("SELECT * FROM prescriptions ORDER BY rowid")
         else:
-            rows = self._db.execute(
-                "SELECT * FROM prescriptions WHERE state = ? ORDER BY created, id", (state,))
+            rows = self._db.execute("SELECT * FROM prescriptions WHERE state = ? ORDER BY rowid", (state,))
         return [_prescription_dict(r) for r in rows]
 
     # --- planned doses -------------------------------------------------------------------

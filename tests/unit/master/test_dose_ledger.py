@@ -259,3 +259,17 @@ def test_a_ledger_that_cannot_be_opened_names_its_file(tmp_path, damage):
         path = tmp_path / "missing" / "ledger.sqlite"
     with pytest.raises(DatabaseFileError, match=f"cannot use the database {path}: .*move it aside"):
         Ledger(str(path))
+
+
+def test_prescriptions_keep_the_order_they_came_in_whatever_the_clock_says(tmp_path):
+    """A restarted master resumes waiting prescriptions in this order; a clock stepped back
+    (NTP) put a later one first."""
+    now = [1000.0]
+    ledger = Ledger(str(tmp_path / "ledger.sqlite"), clock=lambda: now[0])
+    for pid, t, state in (("RX-A", 1000.0, "accepted"), ("RX-R", 1200.0, "rejected"), ("RX-B", 2000.0, "accepted"),
+                          ("RX-C", 1500.0, "accepted"), ("RX-R", 1600.0, "accepted")):
+        now[0] = t
+        ledger.add_prescription(pid, {"id": pid}, state=state)
+    assert [p["id"] for p in ledger.prescriptions("accepted")] == ["RX-A", "RX-B", "RX-C", "RX-R"]
+    assert [r["prescription_id"] for r in ledger.rejections()] == ["RX-R"]
+    ledger.close()
