@@ -210,9 +210,14 @@ class Dispatcher:
         but never sent: sending waits for the commit)."""
         pid = raw.get("id") if isinstance(raw, dict) else getattr(raw, "id", "")
         pid = pid if isinstance(pid, str) else ""
-        if pid and not self.ledger.holds(pid):
+        try:
+            held = bool(pid) and self.ledger.holds(pid)
+        except sqlite3.Error:  # the ledger cannot even be read: it took nothing of this one either
+            held = False
+        if pid and not held:
             self._orders.pop(pid, None)
             self._bowls_begun.discard(pid)
+            self._told_bowl_wait = {told for told in self._told_bowl_wait if told[0] != pid}
             for goals in self._queues.values():
                 for goal in [g for g in goals if g.prescription_id == pid]:
                     goals.remove(goal)
@@ -555,10 +560,10 @@ class Dispatcher:
         self._report(order)
 
     def _found_empty(self, container: str, dose_id: str) -> None:
-        """The container is empty whatever the book said."""
-        stock = self.formulary.stock(container)
-        if stock > 0:
-            self.formulary.decrement(container, stock, dose_id + "/empty")
+        """The container is empty whatever the book said. The stock move is made even when the
+        book says nothing is left: a restart replays this for the dose, and finding no move then
+        would take a refill made since off the book."""
+        self.formulary.decrement(container, self.formulary.stock(container), dose_id + "/empty")
 
     def _report(self, order: _Order) -> None:
         """Publish an order's progress, or its final state once nothing is owed."""

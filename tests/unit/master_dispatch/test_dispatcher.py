@@ -316,6 +316,26 @@ def test_a_container_found_empty_just_before_a_restart_is_empty_after_it(stores)
     assert formulary.stock(first.container) == 100.0, "a restart emptied a container refilled since"
 
 
+def test_a_container_found_empty_twice_and_refilled_keeps_its_refill_after_a_restart(stores):
+    """The second dose found the book at 0 g already: no stock move of its own, so a restart
+    replayed it over the refill."""
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(angelica("RX-A"))
+    d.submit(angelica("RX-B"))
+    container = cell.sent[0].container
+    while cell.sent:
+        goal = cell.sent.pop(0)
+        d.on_result(goal, DeviceResult(errors.EMPTY, "no weight gain", measured_g=0.0, device=f"/{goal.queue}"))
+        for cell_name, pid in d.bowls_waiting().items():
+            d.exchange_bowl(cell_name, pid, "tech-7")
+    assert formulary.stock(container) == 0
+    formulary.refill(container, 100.0, "LOT-2", "tech-7")
+    FakeCell().dispatcher(formulary, ledger).resume()
+    assert formulary.stock(container) == 100.0
+
+
 def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its_lot(stores):
     formulary, ledger = stores
     cell = FakeCell()
@@ -442,3 +462,25 @@ def test_a_prescription_the_ledger_cannot_record_is_refused_and_forgotten(stores
     assert accepted.state != REJECTED and {g.queue for g in cell.sent} == {"shelf_1", "shelf_2"}
     answer_all(cell, d)
     assert cell.statuses[-1].state == DONE and len(ledger.records("RX-G1")) == 3
+
+
+def test_a_prescription_refused_for_the_ledger_is_told_it_waits_for_the_bowl_when_sent_again(stores):
+    import contextlib
+    import sqlite3
+
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    finish_one(cell, d, angelica("RX-A"))  # its bowl waits to be taken away
+    real_atomic = ledger.atomic
+
+    @contextlib.contextmanager
+    def full_disk_at_commit():
+        with real_atomic():
+            yield
+            raise sqlite3.OperationalError("database or disk is full")
+    ledger.atomic = full_disk_at_commit
+    assert d.submit(angelica("RX-B")).code == "LEDGER_UNAVAILABLE"
+    ledger.atomic = real_atomic
+    d.submit(angelica("RX-B"))
+    assert [s.code for s in cell.statuses if s.prescription_id == "RX-B"][-1] == "WAITING_FOR_BOWL"
