@@ -115,6 +115,9 @@ class DriverClawCell:
         if self.cancel is not None and self.cancel.is_set():
             raise DeviceError(40, "cancelled", command="claw cell")
 
+    def settle(self, group: str) -> None:
+        self.groups[group].finish()
+
     def settle_all(self) -> None:
         for group in self.groups.values():
             group.finish()

@@ -134,14 +134,14 @@ class ClawCellNode(DeviceNode):
         if not self.serving or not self.packets.stranded or not self._busy.acquire(blocking=False):
             return
         try:
-            mended = self.packets.recheck()
+            # Cleared before a goal can take the cell: one that failed with herbs on the pan again
+            # raises its fault after this, not before (a late clear would drop it).
+            for reason, text in self.packets.recheck().items():
+                self.clear_fault(reason, text)
         except DeviceError as exc:
             self.get_logger().warning(f"could not check the pan and claw again: {exc}", throttle_duration_sec=60.0)
-            return
         finally:
             self._busy.release()
-        for reason, text in mended.items():
-            self.clear_fault(reason, text)
 
     # -- calibration --------------------------------------------------------------------
     def _fetch_calibration(self, code: str, method: str) -> dict | None:

@@ -140,11 +140,14 @@ class PacketFiller:
             feedback(PHASE_GRASPING)
             packet, herb.carried = fill_packet(cell, herb.drawer, req.target_g, req.packet_index, model, strategy,
                                                req.dose_id, herb.carried, req.last_packet, herb.result)
-            cell.settle_all()
+            # The pour first: once it has ended the packet holds what was weighed, whatever the
+            # arm's moves beside it (a park) may still fail with.
+            cell.settle("pan")
             out.poured = True
-            feedback(PHASE_POURING, packet.grasps, packet.reading_g)
             out.measured_g = packet.reading_g
             out.grasps = packet.grasps
+            cell.settle_all()
+            feedback(PHASE_POURING, packet.grasps, packet.reading_g)
             if req.last_packet:
                 feedback(PHASE_CLOSING_DRAWER, packet.grasps, packet.reading_g)
                 if herb.carried:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from claw_cell_node import calibration, packets
+from claw_cell_node.cell import DriverClawCell
 from claw_cell_node.driver import ClawDriver
 from claw_cell_node.packets import PacketFiller, PacketRequest
 from claw_cell_node.retrieval import Scan
@@ -239,6 +240,23 @@ def test_a_packet_that_fails_with_herbs_on_the_pan_records_them_and_says_where_t
     assert out.container_tag == DRAWER["tag"] and not out.poured
     assert_safe(driver)
     assert "take them off the pan" in filler.stranded["pan"]
+
+
+def test_a_packet_poured_before_the_arm_failed_records_what_it_holds(cell, monkeypatch):
+    """The arm's park, beside the pour, fails after the herbs went into the packet: the record
+    said the empty pan's 0.1 g."""
+    filler, driver, _, _ = cell
+    settle_all = DriverClawCell.settle_all
+
+    def park_stalls(self):
+        settle_all(self)
+        raise DeviceError(errors.STALL, "arm stalled while parking")
+    monkeypatch.setattr(DriverClawCell, "settle_all", park_stalls)
+    out = filler.fill(request(0), threading.Event())
+    assert out.error_code == errors.STALL and out.poured and out.grasps >= 1
+    assert abs(out.measured_g - 9.4) <= 2.0, out.error_msg
+    assert f"packet 0 holds the {out.measured_g:.1f} g weighed for it" in out.error_msg
+    assert not filler.stranded
 
 
 def test_a_cancelled_packet_records_what_is_on_the_pan(cell):
