@@ -58,6 +58,11 @@ class LiveTools:
             word = self.master_queues.get(f"queue {queue}")
         return word is not None and "out of service" not in word
 
+    def out_of_service(self, queue: str) -> bool:
+        """The master has heard that the queue's device is out of service."""
+        with self.lock:
+            return "out of service" in self.master_queues.get(f"queue {queue}", "")
+
     def _truth(self, msg):
         if msg.destination == "bowl":
             with self.lock:

@@ -206,7 +206,9 @@ def test_a_spoon_left_holding_powder_takes_its_shelf_out_of_service_until_it_is_
         assert wait_until(lambda: shelf_1().state == DeviceStatus.FAULT, 30), shelf_1()
         assert "spoon reads +" in shelf_1().last_error and "empty it by hand" in shelf_1().last_error
 
-        # Work for the shelf is not sent to it while its spoon holds powder.
+        # Work for the shelf is not sent to it while its spoon holds powder, once the master has
+        # heard so on its own subscription (the test's may hear it first).
+        assert wait_until(lambda: tools.out_of_service("shelf_1"), 30), tools.master_queues
         cell.submit(granules("RX-WAITING", [("Liquorice Root", 0.6)]))
         final = cell.final("RX-WAITING", 60)
         assert final is not None and final.state == PrescriptionStatus.FAILED, final
