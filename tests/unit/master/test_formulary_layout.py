@@ -117,6 +117,20 @@ def test_a_reassigned_gallipot_takes_its_file_and_keeps_its_history(db, data):
     f.close()
 
 
+def test_a_gallipot_given_a_new_tag_keeps_what_is_left_in_it(db, data):
+    f = Formulary(db, data_dir=data)
+    f.decrement("shelf_1/slot_1", 120.0, "RX-1/0/0/0")
+    lot = f.container("shelf_1/slot_1").lot
+    f.close()
+    edit_cell(data, lambda doc: gallipot(doc, 1, 1).update(tag="GP-S1-1B"))
+    [done] = Formulary.reassign(db, ["shelf_1/slot_1"], "tech-7", "label replaced", data_dir=data)
+    assert "380 g of lot" in done
+    f = Formulary(db, data_dir=data)
+    box = f.container("shelf_1/slot_1")
+    assert (box.tag, box.stock_g, box.lot) == ("GP-S1-1B", 380.0, lot)
+    f.close()
+
+
 def test_a_container_no_file_has_stops_the_start_until_it_is_retired(db, data):
     start(db, data)
     edit_cell(data, lambda doc: doc["drawers"].pop(), "herb_cell.yaml")
