@@ -235,6 +235,12 @@ class Ledger:
                 (request_id, kind, operator_id, text, int(accepted), message, self._clock()))
         return cur.rowcount == 1
 
+    def answer_request(self, request_id: str, accepted: bool, message: str) -> None:
+        """The answer to a request kept before it was acted on (add_request)."""
+        with transaction(self._db):
+            self._db.execute("UPDATE operator_requests SET accepted = ?, message = ? WHERE request_id = ?",
+                             (int(accepted), message, request_id))
+
     def requests(self, kind: str | None = None) -> list[dict]:
         sql, args = "SELECT * FROM operator_requests", ()
         if kind is not None:

@@ -370,7 +370,7 @@ class MasterNode(Node):
 
     def _refused(self, kind: str, request) -> str:
         """Why an operator request may not go ahead ("" if it may). One that passes is kept in
-        the ledger with its answer (_keep), which also spends its request_id."""
+        the ledger (_spend) before it is acted on, and its answer after."""
         if self._operator_verifier is not None:
             try:
                 self._operator_verifier.verify(request, kind)
@@ -381,24 +381,31 @@ class MasterNode(Node):
             return f"request_id {request.request_id!r} already used"
         return ""
 
-    def _keep(self, kind: str, request, response) -> None:
+    def _spend(self, kind: str, request) -> str:
+        """Keep a request that passed authentication before acting on it, which spends its
+        request_id: a master that stops while acting (the refill in the formulary, the answer not
+        yet kept) must not act on the same request again when it is sent again, and count a
+        refill twice. Returns the id it is kept under."""
+        request_id = request.request_id or f"unsigned/{uuid.uuid4()}"
         signed_fields = json.loads(signing.canonical(request, kind))["fields"]
-        self.ledger.add_request(request.request_id or f"unsigned/{uuid.uuid4()}", kind,
-                                request.operator_id, signed_fields, response.success, response.message)
+        self.ledger.add_request(request_id, kind, request.operator_id, signed_fields, False,
+                                "not answered: the master stopped while it acted on it; check before sending it anew")
+        return request_id
 
     def _operator_request(self, kind: str, label: str, request, response, act, refusals=(ValueError,)):
-        """Authenticate an operator request, do it (`act()` returns the answer's message; raising
-        one of `refusals` refuses it), and keep it in the ledger with its answer."""
+        """Authenticate an operator request, keep it in the ledger, do it (`act()` returns the
+        answer's message; raising one of `refusals` refuses it), and keep its answer."""
         refusal = self._refused(kind, request)
         if refusal:
             response.success, response.message = False, f"{label} refused: {refusal}"
             return response
+        request_id = self._spend(kind, request)
         try:
             response.message = act()
             response.success = True
         except refusals as exc:
             response.success, response.message = False, f"{label} refused: {exc}"
-        self._keep(kind, request, response)
+        self.ledger.answer_request(request_id, response.success, response.message)
         return response
 
     def _refill(self, request, response):
@@ -429,24 +436,19 @@ class MasterNode(Node):
         return response
 
     def _set_calibration(self, request, response):
-        refusal = self._refused("calibrate", request)
-        if refusal:
-            response.success, response.message = False, f"calibration refused: {refusal}"
-            return response
-        cal = request.calibration
-        found = self.formulary.lookup(cal.herb)
-        if found is None:
-            response.success, response.message = False, f"unknown herb {cal.herb!r}"
-        else:
+        def store():
+            cal = request.calibration
+            found = self.formulary.lookup(cal.herb)
+            if found is None:
+                raise ValueError(f"unknown herb {cal.herb!r}")
             try:
                 params = json.loads(cal.params_json) if cal.params_json else {
                     "coefficients": list(cal.coefficients), "r_squared": cal.r_squared}
-                self.formulary.set_claw_calibration(found.code, cal.method, params)
-                response.success, response.message = True, f"calibration of {found.code} stored"
             except json.JSONDecodeError as exc:
-                response.success, response.message = False, f"params_json is not JSON: {exc}"
-        self._keep("calibrate", request, response)
-        return response
+                raise ValueError(f"params_json is not JSON: {exc}") from None
+            self.formulary.set_claw_calibration(found.code, cal.method, params)
+            return f"calibration of {found.code} stored"
+        return self._operator_request("calibrate", "calibration", request, response, store)
 
     def destroy_node(self):
         self.formulary.close()
