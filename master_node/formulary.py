@@ -472,19 +472,19 @@ class Formulary:
                                      "with a refill")
             # The same medicine still in it (a new tag, another capacity): what is left of it is
             # the database's record, not the file's seed figure.
-            kept = row["retired"] is None and box.medicine_code == was.medicine_code
-            stock, lot = (was.stock_g, was.lot) if kept else (box.stock_g, box.lot)
-            if stock > box.capacity_g:
-                raise FormularyError(f"{container_id} holds {stock:g} g by the database, more than the "
+            if row["retired"] is None and box.medicine_code == was.medicine_code:
+                box = dataclasses.replace(box, stock_g=was.stock_g, lot=was.lot)
+            if box.stock_g > box.capacity_g:
+                raise FormularyError(f"{container_id} holds {box.stock_g:g} g by the database, more than the "
                                      f"{box.capacity_g:g} g {source} gives it")
             self._db.execute(
                 "UPDATE containers SET cell = ?, form = ?, medicine_code = ?, tag = ?, shelf = ?,"
                 " slot = ?, capacity_g = ?, low_threshold_g = ?, lot = ?, hsv = ?, retired = NULL"
                 " WHERE id = ?", (box.cell, box.form, box.medicine_code, box.tag, box.shelf, box.slot,
-                                  box.capacity_g, box.low_threshold_g, lot, _hsv_json(box), container_id))
-            self._move(container_id, "reassign", stock, stock, lot, operator, None)
+                                  box.capacity_g, box.low_threshold_g, box.lot, _hsv_json(box), container_id))
+            self._move(container_id, "reassign", box.stock_g, box.stock_g, box.lot, operator, None)
             change = (f"{container_id}: {_describe(was)}, {was.stock_g:g} g -> {_describe(box)}, "
-                      f"{stock:g} g of lot {lot} ({source})")
+                      f"{box.stock_g:g} g of lot {box.lot} ({source})")
         self._db.execute(
             "INSERT INTO container_changes (container, was, now, operator, reason, time)"
             " VALUES (?, ?, ?, ?, ?, ?)",

@@ -128,6 +128,7 @@ def test_a_gallipot_given_a_new_tag_keeps_what_is_left_in_it(db, data):
     f = Formulary(db, data_dir=data)
     box = f.container("shelf_1/slot_1")
     assert (box.tag, box.stock_g, box.lot) == ("GP-S1-1B", 380.0, lot)
+    assert f.changes("shelf_1/slot_1")[0]["now"]["stock_g"] == 380.0
     f.close()
 
 
