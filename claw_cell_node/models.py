@@ -21,10 +21,11 @@ from dispense_common.errors import DeviceError
 
 class ModelStore:
     """`fetch(herb_code, method)` gives the master's calibration of a herb by that method as
-    {method: params} ({} when it has none), or None when it did not answer; `save(herb_code, model)` stores a refined one
-    in the master's database; `log(level, text)` is the node's logger."""
+    {method: params} ({} when it has none), or None when it did not answer; `save(herb_code,
+    model)` stores a refined one in the master's database; `log(level, text)` is the node's
+    logger."""
 
-    def __init__(self, fetch: Callable[[str], dict | None], save: Callable, shipped_file: str,
+    def __init__(self, fetch: Callable[[str, str], dict | None], save: Callable, shipped_file: str,
                  log: Callable[[str, str], None]):
         self.fetch = fetch
         self.save = save

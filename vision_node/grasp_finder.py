@@ -15,10 +15,12 @@ from vision_node import kinematics, stereo
 from vision_node.stereo import Intrinsics
 
 BLUR_KSIZE = 5  # assumption: removes sensor noise without merging neighbouring pieces
-# How a FindGraspRegion answer that saw no herb at all begins its reason (after the drawer's id):
-# the claw cell reads it as a drawer run empty (claw_cell_node.cell.vision_error).
+
+
 class NoHerbInView(ValueError):
-    """None of the herb's colour range is in view: the drawer is empty, or the range is wrong."""
+    """None of the herb's colour range is in view: the drawer is empty, or the range is wrong.
+    The vision node answers it as FindGraspRegion.no_herb_in_view, which the claw cell takes for
+    a drawer run empty (claw_cell_node.packets.vision_error)."""
 
 
 @dataclass
