@@ -37,6 +37,7 @@ from claw_cell_node.packets import DEVICE_FAULT, PacketFiller, PacketRequest, vi
 from claw_cell_node.retrieval import Scan
 from dispense_common import signing
 from dispense_common.errors import DeviceError
+from dispense_common.logs import log_at
 from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import ClawCalibration, WeightReading
 from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibration
@@ -124,11 +125,7 @@ class ClawCellNode(DeviceNode):
         return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none"}
 
     def _log(self, level: str, text: str) -> None:
-        # One call site per severity: an rclpy logger refuses a call site whose severity changes.
-        if level == "error":
-            self.get_logger().error(text)
-        else:
-            self.get_logger().warning(text)
+        log_at(self.get_logger(), level, text)
 
     def _recheck(self):
         if not self.serving or not self.packets.stranded or not self._busy.acquire(blocking=False):

@@ -22,6 +22,7 @@ from typing import Callable
 from dispense_common import errors
 from dispense_common.errors import DeviceError
 from dispense_common.journal import is_dose_id
+from dispense_common.logs import log_at
 from shelf_weigher_node.discharge import CoarseFine, ConstantSpeed, InflightLearner
 from shelf_weigher_node.learner_file import LearnerFile
 
@@ -370,11 +371,4 @@ class _Steps:
         return platform_in
 
     def _log(self, level: str, text: str) -> None:
-        # One call site per severity: an rclpy logger refuses a call site whose severity changes
-        # ("Logger severity cannot be changed between calls"), and the dose would fail with it.
-        if self.seq.log is None:
-            return
-        if level == "error":
-            self.seq.log.error(text)
-        else:
-            self.seq.log.warning(text)
+        log_at(self.seq.log, level, text)
