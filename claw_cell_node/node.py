@@ -29,6 +29,7 @@ from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from claw_cell_node import calibration
 from claw_cell_node.driver import ClawDriver
@@ -42,7 +43,7 @@ from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import ClawCalibration, WeightReading
 from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibration
 from dispense_tools.device_node import TELEMETRY, DeviceNode
-from dispense_tools.spin import spin
+from dispense_tools.spin import spin_until_signal
 from master_node.formulary import DATA_DIR
 
 Result = FillPacketWithHerb.Result
@@ -216,13 +217,13 @@ def drawer_prefix(namespace: str) -> str:
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # see spin_until_signal
     node = None
     try:
         node = ClawCellNode()
         executor = MultiThreadedExecutor(num_threads=8)
         executor.add_node(node)
-        spin(executor)
+        spin_until_signal(executor, node.stop_goals)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -36,9 +36,11 @@ from dispense_tools.clock_thread import ClockThread
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 TELEMETRY = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
-# How long a node that stops serving waits for its goals to make the mechanism safe: within the
-# launcher's 10 s between SIGTERM and SIGKILL (dispense_tools/launcher.py).
-GOAL_STOP_WAIT_S = 8.0
+# How long a node that stops serving waits, by default, for its goals to make the mechanism safe:
+# a shelf stopped mid-dose homes the guide (the stop lost its position) and brings it back to the
+# lift, 27 s at the powder paper's speeds (sim_cell.yaml); the launcher waits longer than this
+# before it kills a device node (dispense_tools/launcher.py, DEVICE_STOP_GRACE_S).
+STOP_TIMEOUT_S = 60.0
 RESULT_SEND_S = 0.2  # wall seconds for the executor to send the results of goals just stopped
 
 
@@ -62,6 +64,9 @@ class DeviceNode(LifecycleNode):
         self._declare("diagnostics_period_s", diagnostics.PERIOD_S, "period of /diagnostics, wall seconds")
         # At rest the telemetry only repeats itself; at 60 x simulated time it was most of an
         # idle cell's CPU (docs/performance.md).
+        self._declare("stop_timeout_s", STOP_TIMEOUT_S, "wall seconds a stopping node (deactivated, shut "
+                      "down, given a stop signal) waits for its goal in progress to make the mechanism "
+                      "safe and answer")
         self._declare("idle_telemetry_hz", 1.0, "telemetry while the mechanism rests, Hz of "
                                                 "controller time (at most telemetry_hz)")
 
@@ -171,7 +176,8 @@ class DeviceNode(LifecycleNode):
         if not count:
             return
         self.get_logger().warning(f"{why}: stopping the {count} goal(s) in progress")
-        deadline = time.monotonic() + GOAL_STOP_WAIT_S
+        wait_s = self.param("stop_timeout_s")
+        deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline:
             with self._lock:
                 if not self._cancels:
@@ -180,7 +186,7 @@ class DeviceNode(LifecycleNode):
                     flag.set()
             time.sleep(0.05)
         else:
-            self.get_logger().error(f"{why}: goal(s) still in progress after {GOAL_STOP_WAIT_S:g} s")
+            self.get_logger().error(f"{why}: goal(s) still in progress after {wait_s:g} s")
             return
         # The work has settled its goals; rclpy sends their results from the executor once the
         # execute callbacks return, and a server destroyed before that drops them.
@@ -213,9 +219,8 @@ class DeviceNode(LifecycleNode):
 
     # -- lifecycle ----------------------------------------------------------------------
     def _on_driver_event(self, event) -> None:
-        # The serial reader thread outlives the context at shutdown (a signal ends the context
-        # before main() closes the port); what arrives after that, or while it ends, has nowhere
-        # to go.
+        # The serial reader thread can outlive the context (one ended under the node, as rclpy's
+        # own signal handler ends it); what arrives after that, or while it ends, has nowhere to go.
         if not self.context.ok():
             return
         try:

@@ -4,7 +4,8 @@ ROS 2 launch is the usual tool for this; this launcher needs nothing but Python 
 runs where launch is not installed. It reads a cell file (config/example_cell.yaml), starts the
 simulated hardware first when the cell is simulated (its firmware models on pseudo-terminals),
 then one process per device node, the master and the recorder, and stops them on Ctrl-C,
-SIGTERM or SIGHUP: the nodes, then the simulated hardware, the recorder last.
+SIGTERM or SIGHUP: the device nodes, then the others (the master among them), then the
+simulated hardware, the recorder last.
 
     python -m dispense_tools.launcher --config config/example_cell.yaml [--rate 30] [--bag runs/x]
 
@@ -24,11 +25,16 @@ import time
 
 import yaml
 
+from dispense_tools.signals import stop_signals
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # Fast DDS settings for every process of the cell (config/fastdds.xml says why); a file the
 # caller names in the variable wins.
 FASTDDS_PROFILES = ROOT / "config" / "fastdds.xml"
 SIM_LABEL, RECORDER_LABEL = "sim_hardware", "recorder"
+# SIGTERM to SIGKILL for a device node: above its stop_timeout_s (60 s by default,
+# dispense_tools/device_node.py), in which a dose it was given stops and the mechanism is made safe.
+DEVICE_STOP_GRACE_S = 75.0
 
 
 class LaunchError(RuntimeError):
@@ -78,6 +84,7 @@ class Launcher:
         self.seed = seed
         self.extra_params = extra_params or {}
         self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.device_labels: set[str] = set()
         self.ports: dict[str, str] = {}
 
     def _env(self) -> dict:
@@ -141,6 +148,8 @@ class Launcher:
         argv = [sys.executable, "-m", node["module"],
                 *ros_args(node["name"], node.get("namespace", ""), params, files)]
         label = (node.get("namespace", "").strip("/") + "/" + node["name"]).strip("/")
+        if "device" in node:
+            self.device_labels.add(label)
         self._spawn(label, argv)
 
     def check(self) -> list[str]:
@@ -159,17 +168,20 @@ class Launcher:
                 parts.append(f"{label} exited with code {proc.returncode}:\n" + "\n".join(tail))
         return "\n".join(parts)
 
-    def stop(self, grace_s: float = 10.0) -> None:
+    def stop(self, grace_s: float = 10.0, device_grace_s: float = DEVICE_STOP_GRACE_S) -> None:
         # A second Ctrl-C, or a SIGTERM after it, must not abandon children half-stopped.
-        with _stop_signals(signal.SIG_IGN):
-            # The nodes first, while the simulated hardware still answers: a device node stopping
-            # makes its mechanism safe (a goal stopped, a drawer closed), as it would with a real
-            # controller, which does not go away with the software. The recorder last: what the
-            # others publish as they stop (a dose stopped half-way, its record, the
-            # prescription's status) belongs in the bag.
-            last = (SIM_LABEL, RECORDER_LABEL)
-            self._terminate([p for p in reversed(self.procs) if p[0] not in last], grace_s)
-            for label in last:
+        with stop_signals(signal.SIG_IGN):
+            # The device nodes first, while the simulated hardware still answers: a device node
+            # stopping makes its mechanism safe (a goal stopped, a drawer closed), as it would
+            # with a real controller, which does not go away with the software, and answers its
+            # goal with what it weighed. The master next, once it has recorded those answers; the
+            # recorder last: what the others publish as they stop (a dose stopped half-way, its
+            # record, the prescription's status) belongs in the bag.
+            nodes = [p for p in reversed(self.procs) if p[0] not in (SIM_LABEL, RECORDER_LABEL)]
+            devices = [p for p in nodes if p[0] in self.device_labels]
+            self._terminate(devices, device_grace_s)
+            self._terminate([p for p in nodes if p not in devices], grace_s)
+            for label in (SIM_LABEL, RECORDER_LABEL):
                 self._terminate([p for p in self.procs if p[0] == label], grace_s)
             self.procs.clear()
 
@@ -191,26 +203,6 @@ class Launcher:
                 except ProcessLookupError:
                     pass
                 proc.wait(timeout=5)
-
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-@contextlib.contextmanager
-def _stop_signals(handler):
-    """Handle Ctrl-C, SIGTERM and SIGHUP with `handler` while the block runs. A signal this
-    process was given ignored stays ignored (a background job's SIGINT), and signal handlers
-    belong to the main thread: elsewhere the block runs with them as they are."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS
-                if signal.getsignal(sig) is not signal.SIG_IGN}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def _interrupt(signum, frame):
@@ -243,7 +235,7 @@ def cell_with_client(launcher: Launcher, make_client, listeners: int = 1, domain
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     try:
-        with _stop_signals(_interrupt):
+        with stop_signals(_interrupt):
             launcher.start()
             deadline = time.monotonic() + 60
             while client.pub.get_subscription_count() < listeners and time.monotonic() < deadline:
@@ -283,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     # running with their serial ports open. Ctrl-C only asks to stop as well: raised as
     # KeyboardInterrupt, a second one pressed at once would cut the stop short on its way in and
     # leave every node running.
-    with _stop_signals(lambda *_: stopping.append(True)):
+    with stop_signals(lambda *_: stopping.append(True)):
         try:
             launcher.start()
             print(f"launcher: cell '{cell.get('name', '?')}' up on ROS_DOMAIN_ID="
@@ -303,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"launcher: {exc}", file=sys.stderr)
             return_code = 1
         finally:
+            print("launcher: stopping the cell; a dose in progress is stopped and its mechanism made "
+                  "safe first", flush=True)
             launcher.stop()
     print("launcher: cell stopped", flush=True)
     return return_code

@@ -14,6 +14,7 @@ import rclpy
 from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from dispense_common import errors
 from dispense_common.errors import DeviceError
@@ -21,7 +22,7 @@ from dispense_msgs.action import BringBowlToShelf
 from dispense_msgs.msg import AxisState, BowlContents
 from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
-from dispense_tools.spin import spin
+from dispense_tools.spin import spin_until_signal
 from lift_node.bowl import LiftSchedule
 from lift_node.driver import LiftDriver
 
@@ -255,13 +256,13 @@ class LiftNode(DeviceNode):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # see spin_until_signal
     node = None
     try:
         node = LiftNode()
         executor = MultiThreadedExecutor(num_threads=8)
         executor.add_node(node)
-        spin(executor)
+        spin_until_signal(executor, node.stop_goals)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -14,13 +14,14 @@ from action_msgs.msg import GoalStatus
 from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from dispense_msgs.action import BringBowlToShelf, DispenseFromGallipot
 from dispense_msgs.msg import AxisState, WeightReading
 from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.action_client import ActionClient
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
-from dispense_tools.spin import spin
+from dispense_tools.spin import spin_until_signal
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
 from shelf_weigher_node.learner_file import LearnerFile
 from shelf_weigher_node.sequence import DEVICE_FAULT, DispenseRequest, DispenseSequence, SequenceError
@@ -248,13 +249,13 @@ def _wait(future, timeout_s: float, cancel: threading.Event | None):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # see spin_until_signal
     node = None
     try:
         node = ShelfWeigherNode()
         executor = MultiThreadedExecutor(num_threads=8)
         executor.add_node(node)
-        spin(executor)
+        spin_until_signal(executor, node.stop_goals)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -4,6 +4,9 @@ that does not come (no lift on the graph), and the shelf answers CANCELLED at on
 mechanism made safe and the spoon's powder named, instead of waiting out the lift; a lift that
 arrives as the cancel comes is released."""
 import contextlib
+import os
+import re
+import signal
 import threading
 import time
 
@@ -27,16 +30,17 @@ def shelf_args(tmp):
                       "-p", f"state_dir:={tmp / 'state'}")
 
 
-def dose_waiting_for_the_lift(client, dose_id: str, log):
-    """Send a 1 g dose of shelf 1's first gallipot; return its goal handle once the shelf says
-    it waits for the lift."""
-    waiting = threading.Event()
+def dose_waiting_for_the_lift(client, dose_id: str, log, phase: int = Goal.PHASE_WAITING_FOR_LIFT,
+                              target_g: float = 1.0, grams: float = 0.0):
+    """Send a dose of shelf 1's first gallipot (1 g); return its goal handle once the shelf
+    says it waits for the lift (or is in `phase` with at least `grams` weighed)."""
+    reached = threading.Event()
     goal = Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], medicine="Chinese Angelica",
-                medicine_code="DANGGUI", slot=1, target_g=1.0, tolerance_g=0.2)
-    sent = client.send_goal_async(goal, feedback_callback=lambda msg: waiting.set()
-                                  if msg.feedback.phase == Goal.PHASE_WAITING_FOR_LIFT else None)
+                medicine_code="DANGGUI", slot=1, target_g=target_g, tolerance_g=0.2)
+    sent = client.send_goal_async(goal, feedback_callback=lambda msg: reached.set()
+                                  if msg.feedback.phase == phase and msg.feedback.grams >= grams else None)
     assert wait_until(sent.done, 30.0) and sent.result().accepted, log.read_text()[-2000:]
-    assert waiting.wait(60.0), log.read_text()[-2000:]
+    assert reached.wait(60.0), log.read_text()[-2000:]
     return sent.result()
 
 
@@ -86,6 +90,31 @@ def test_deactivating_the_shelf_mid_dose_answers_the_goal_first(tmp_path):
         answer = result.result().result
         assert result.result().status == GoalStatus.STATUS_ABORTED
         assert answer.error_code == Result.CANCELLED and "left in the spoon" in answer.error_msg, answer.error_msg
+
+
+def test_a_shelf_stopped_by_sigterm_mid_discharge_answers_the_goal_with_what_it_weighed(tmp_path):
+    """SIGTERM (the launcher's stop, a service manager's) used to end the node's context at once:
+    the dose stopped, but its result, the grams in the spoon, never went out, and the master
+    could only call the dose's outcome unknown."""
+    env = graph_env()
+    log = tmp_path / "shelf.log"
+    with open(log, "w") as out, running(shelf_args(tmp_path), env, lifetime_s=100, stdout=out, stderr=out) as proc, \
+            spinning_node("sigterm_test", int(env["ROS_DOMAIN_ID"])) as node:
+        client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
+        assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
+        handle = dose_waiting_for_the_lift(client, "RX-TERM/0/0/0", log, phase=Goal.PHASE_DISCHARGING,
+                                           target_g=8.0, grams=1.0)
+        result = handle.get_result_async()
+        os.killpg(proc.pid, signal.SIGTERM)
+        assert wait_until(result.done, 20.0), "the dose went unanswered: " + log.read_text()[-2000:]
+        assert proc.wait(timeout=20.0) == 0, log.read_text()[-2000:]
+    answer = result.result().result
+    assert result.result().status == GoalStatus.STATUS_ABORTED
+    assert answer.error_code == Result.CANCELLED and "left in the spoon" in answer.error_msg, answer.error_msg
+    spoon_g = float(re.search(r"([0-9.]+) g left in the spoon", answer.error_msg).group(1))
+    assert answer.measured_g == 0.0 and 1.0 <= spoon_g < 8.0, answer  # none poured; the spoon's named
+    text = log.read_text()
+    assert "SIGTERM received: stopping the 1 goal(s) in progress" in text and "Traceback" not in text, text[-2000:]
 
 
 @contextlib.contextmanager
