@@ -18,7 +18,7 @@ where it grasps (blended paths, scan height, which ROI) belong to the `ClawCell`
 """
 import contextlib
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Callable, Protocol
 
 from claw_cell_node.calibration import W_MIN_MM, GraspSample, WidthModel
 from dispense_common import errors
@@ -124,19 +124,21 @@ def dispense_herb(cell: ClawCell, drawer: str, target_g: float, packets: list[in
 
 
 def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model: WidthModel,
-                strategy: Strategy, dose: str, carried: bool, last: bool,
-                out: HerbResult) -> tuple[PacketResult, bool]:
+                strategy: Strategy, dose: str, carried: bool, last: bool, out: HerbResult,
+                on_weighed: Callable[[PacketResult], None] = lambda result: None) -> tuple[PacketResult, bool]:
     """Fill one packet from the open drawer. `carried`: the claw holds what it took back from the
     previous packet's pan, which goes onto this pan first. On the `last` packet the excess the
     claw takes back goes home to the drawer. Returns the packet's result and whether the claw now
     carries herbs to the next packet. The result is appended to `out.packets` before the first
     step and kept current, so after a failure it says the grasps made and the last pan reading.
-    A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS)."""
+    A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS). `on_weighed(result)` is
+    called after every weighing, for progress reports."""
     result = PacketResult(packet, target_g, 0.0, 0, 0, cell.now(), 0.0, False)
     out.packets.append(result)
     if carried:
         cell.place()
         result.reading_g = cell.weigh(park_over=drawer if strategy.overlap else None)
+        on_weighed(result)
         carried = False
     holding = False  # the claw holds what it took back from this packet's pan
     scant, scant_g = 0, 0.0  # grasps in a row that brought up next to nothing, and their grams
@@ -154,6 +156,7 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             before = result.reading_g
             result.reading_g = _grasp_more(cell, drawer, -error, before, model, strategy, out)
             result.grasps += 1
+            on_weighed(result)
             gain = result.reading_g - before
             scant, scant_g = (scant + 1, scant_g + gain) if gain < SCANT_SHARE * -error else (0, 0.0)
             if scant >= SCANT_GRASPS:
@@ -166,6 +169,7 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             holding = cell.remove(strategy.remove_gain * error)
             result.reading_g = cell.weigh()
             result.removals += 1
+            on_weighed(result)
     # Keep the last packet's excess for the drawer, an earlier packet's for the next pan.
     cell.pour(packet, dose, wait=not (strategy.overlap and not last))
     carried = holding

@@ -146,9 +146,24 @@ def test_result_codes_are_the_actions():
     assert (packets.DEVICE_FAULT, packets.INVALID_GOAL, packets.VISION_FAILED, packets.OUTCOME_UNKNOWN) == \
         (Result.DEVICE_FAULT, Result.INVALID_GOAL, Result.VISION_FAILED, Result.OUTCOME_UNKNOWN)
     Goal = FillPacketWithHerb.Goal
-    assert (packets.PHASE_OPENING_DRAWER, packets.PHASE_CHECKING_TAG, packets.PHASE_GRASPING, packets.PHASE_POURING,
-            packets.PHASE_CLOSING_DRAWER) == (Goal.PHASE_OPENING_DRAWER, Goal.PHASE_CHECKING_TAG,
-                                              Goal.PHASE_GRASPING, Goal.PHASE_POURING, Goal.PHASE_CLOSING_DRAWER)
+    assert (packets.PHASE_OPENING_DRAWER, packets.PHASE_CHECKING_TAG, packets.PHASE_GRASPING, packets.PHASE_WEIGHING,
+            packets.PHASE_POURING, packets.PHASE_CLOSING_DRAWER) == (
+        Goal.PHASE_OPENING_DRAWER, Goal.PHASE_CHECKING_TAG, Goal.PHASE_GRASPING, Goal.PHASE_WEIGHING,
+        Goal.PHASE_POURING, Goal.PHASE_CLOSING_DRAWER)
+
+
+def test_feedback_reports_the_pan_after_every_weighing(cell):
+    """An operator watching a packet sees each grasp land and the grams grow, not only its pour."""
+    filler, _, _, _ = cell
+    seen = []
+    out = filler.fill(request(0, target_g=30.0), threading.Event(),
+                      lambda phase, grasps=0, grams=0.0: seen.append((phase, grasps, grams)))
+    assert out.error_code == 0 and out.grasps >= 2, out.error_msg
+    weighed = [(grasps, grams) for phase, grasps, grams in seen if phase == packets.PHASE_WEIGHING]
+    counts = [grasps for grasps, _ in weighed]  # a removal is weighed too, at the same count
+    assert counts == sorted(counts) and set(range(1, out.grasps + 1)) <= set(counts), seen
+    assert weighed[-1][1] == out.measured_g and weighed[0][1] < weighed[-1][1]
+    assert seen[-1][0] == packets.PHASE_POURING
 
 
 def test_a_new_herb_closes_the_drawer_a_herb_whose_last_packet_never_came_left_open(cell):

@@ -1,0 +1,52 @@
+"""A cell stopped in the middle of a dose (Ctrl-C or SIGTERM to the launcher, `make sim`) keeps
+that dose's record: the device stops the dose and answers with what it weighed before the master
+stops, and the master records it. Every node its own process, on simulated hardware: a shelf
+stopped while it discharges, a claw cell while herbs lie on its pan."""
+import threading
+
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from dispense_common.ledger import OUTCOME_CANCELLED, Ledger
+from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
+from tests.graph.cell_client import running_cell
+
+pytestmark = pytest.mark.timeout(300)
+
+POWDER = {"id": "RX-STOP-1", "prescriber": "Dr Lin", "kind": "granules", "doses": 1,
+          "items": [{"medicine": "Chinese Angelica", "amount": 1.5, "unit": "g"}]}
+HERB = {"id": "RX-STOP-2", "prescriber": "Dr Lin", "kind": "raw_herbs", "doses": 1, "formula": "test",
+        "items": [{"medicine": "Barbary Wolfberry", "amount": 4, "unit": "mace"}]}
+CASES = {
+    # cell file, order, the device's action, when to stop, what the record says is left
+    "shelf discharging": ("config/powder_only_cell.yaml", POWDER, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot",
+                          lambda f: f.phase == DispenseFromGallipot.Goal.PHASE_DISCHARGING and f.grams >= 0.4,
+                          "left in the spoon"),
+    "herbs on the claw cell's pan": ("config/example_cell.yaml", HERB, FillPacketWithHerb, "/claw_cell/fill_packet_with_herb",
+                                     lambda f: f.phase == FillPacketWithHerb.Goal.PHASE_WEIGHING
+                                     and f.grams >= 1.0 and abs(f.grams - f.target_g) > 2.0,  # another cycle to come
+                                     "are on the pan, not in packet"),
+}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path, case):
+    cell_file, order, action, server, now, left = CASES[case]
+    reached, seen = threading.Event(), []
+    with running_cell(tmp_path, cell_file, rate=5.0) as (launcher, cell):
+        cell.create_subscription(action.Impl.FeedbackMessage, f"{server}/_action/feedback",
+                                 lambda msg: (seen.append(msg.feedback), reached.set() if now(msg.feedback) else None),
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        cell.submit(order)
+        assert reached.wait(180.0), f"the dose never got that far: {seen}"
+        launcher.stop()
+
+    ledger = Ledger(str(tmp_path / "state" / "ledger.sqlite"))
+    try:
+        records = ledger.records(order["id"])
+        unresolved = ledger.unresolved(order["id"])
+    finally:
+        ledger.close()
+    assert records and not unresolved, (records, unresolved)
+    record = records[0]
+    assert record.outcome == OUTCOME_CANCELLED and left in record.error_text, record
