@@ -470,11 +470,11 @@ class Ledger:
             " ORDER BY id", (dose_id,))
         return [dict(r) for r in rows]
 
-    def records(self, prescription_id: str | None = None) -> list[DoseRecord]:
-        """Dose records for reports, in planned order."""
+    def records(self, prescription_id: str | None = None, as_recorded: bool = False) -> list[DoseRecord]:
+        """Dose records for reports, in planned order, or in the order they were recorded."""
         query = ("SELECT r.* FROM dose_records r JOIN doses d USING (dose_id)"
                  + (" WHERE r.prescription_id = ?" if prescription_id is not None else "")
-                 + " ORDER BY d.prescription_id, d.seq")
+                 + (" ORDER BY r.rowid" if as_recorded else " ORDER BY d.prescription_id, d.seq"))
         args = (prescription_id,) if prescription_id is not None else ()
         return [_record_from_row(r) for r in self._db.execute(query, args)]
 

@@ -192,13 +192,13 @@ class Dispatcher:
                 return update
             order_plan = plan(verdict, self.plan_config)
             pid = verdict.prescription.id
-            self.ledger.add_prescription(pid, verdict.prescription.to_dict(), state="accepted")
+            reason = "; ".join(verdict.warnings)
+            # The warnings are kept with it for a restarted master to tell again (resume).
+            self.ledger.add_prescription(pid, verdict.prescription.to_dict(), state="accepted", reason=reason)
             self.ledger.add_doses(pid, order_plan.goals)
             goals = order_plan.goals
-            cell = goals[0].cell
-            self._orders[pid] = _Order(pid, total=len(goals), cell=cell, kind=order_plan.kind)
-            reason = "; ".join(verdict.warnings)
-            update = StatusUpdate(pid, ACCEPTED, "", reason, "", 0, len(goals), cell)
+            order = self._orders[pid] = _Order(pid, total=len(goals), cell=goals[0].cell, kind=order_plan.kind)
+            update = self._accepted(order, reason=reason)
             self.publish_status(update)
             self._queue(goals)
             self._pump()
@@ -254,6 +254,10 @@ class Dispatcher:
         of dispensing it again, so nothing is dispensed twice and nothing is lost. An order
         whose last dose was recorded just before the restart gets its final status now.
 
+        The statuses the old master published (latched) went with its process, so each order
+        still owing doses is told again what it was last told, and so is each finished one whose
+        bowl (packets) still waits to be taken away: that is what the cell is in the middle of.
+
         The ledger and the formulary's stock are two databases: a master that stopped between
         recording a dose and taking it off the stock takes it off now, and sets a container a
         dose found empty to nothing (the stock moves are keyed by dose id, so one already made
@@ -277,23 +281,45 @@ class Dispatcher:
                 unresolved = self.ledger.unresolved(pid)
                 self._sent_before_restart.update(g["dose_id"] for g in unresolved)
                 owed = [Goal(**g) for g in unresolved + self.ledger.pending(pid)]
-                order = _Order(pid, total=len(doses),
-                               done=sum(d["state"] in ("done", "failed") for d in doses),
-                               failed=[_failure(r) for r in self.ledger.records(pid)
-                                       if r.outcome != OUTCOME_OK],
-                               cell=owed[0].cell if owed else self._cell_of(doses),
-                               kind=self.ledger.prescription(pid)["received"].get("kind", ""))
-                self._orders[pid] = order
-                resumed.append(order)
+                order = self._orders[pid] = self._ledger_order(pid, doses, owed)
+                resumed.append((order, doses))
                 self._queue(owed)
                 count += len(owed)
-            for order in resumed:
-                if not self._owes(order.prescription_id):
+            for pid in self._full_bowls.values():
+                if pid not in self._orders:  # finished before the restart
+                    self.publish_status(self._progress(self._ledger_order(pid, self.ledger.doses(pid), [])))
+            for order, doses in resumed:
+                if self._owes(order.prescription_id):
+                    self.publish_status(self._told_before_restart(order, doses))
+                else:
                     self._report(order)
             for cell in sorted(self._offline_cells):  # taken offline before the orders were back
                 self._move_off(cell)
             self._pump()
             return count
+
+    def _ledger_order(self, pid: str, doses: list[dict], owed: list[Goal]) -> _Order:
+        """An order as the ledger holds it (owed: the goals it still owes), for a restarted master.
+        Its failures are the ones the master counted (_account), in the order they came, so that
+        its final status says what it said, or would have said, before the restart."""
+        return _Order(pid, total=len(doses), done=sum(d["state"] in ("done", "failed") for d in doses),
+                      failed=[_failure(r) for r in self.ledger.records(pid, as_recorded=True)
+                              if r.outcome != OUTCOME_OK and not _dropped(r)],
+                      cell=owed[0].cell if owed else self._cell_of(doses),
+                      kind=self.ledger.prescription(pid)["received"].get("kind", ""))
+
+    def _told_before_restart(self, order: _Order, doses: list[dict]) -> StatusUpdate:
+        """The last status of an order that still owes doses, as far as the ledger keeps it: its
+        progress once a dose is recorded; before that, accepted with its warnings, or moved to its
+        cell. That it waits for a bowl (packets) or a cell, the pump and _move_off tell it again
+        after this, as they told it before."""
+        if order.done:
+            return self._progress(order)
+        # Ledger.replan keeps each move as a transition from planned to planned, with its note.
+        moves = [t["note"] for t in self.ledger.transitions(doses[0]["dose_id"]) if t["from_state"] == t["to_state"]]
+        if moves:
+            return self._accepted(order, "MOVED", moves[-1])
+        return self._accepted(order, reason=self.ledger.prescription(order.prescription_id)["reason"])
 
     def _cell_of(self, doses: list[dict]) -> str:
         """The cell of a prescription that owes nothing any more, from its planned doses."""
@@ -387,8 +413,12 @@ class Dispatcher:
         note = f"moved to cell {order.cell!r}: {why}"
         self.ledger.replan(pid, moved, note)
         self._queue(moved)
-        self.publish_status(StatusUpdate(pid, ACCEPTED, "MOVED", note, "", 0, order.total, order.cell))
+        self.publish_status(self._accepted(order, "MOVED", note))
         return True
+
+    def _accepted(self, order: _Order, code: str = "", reason: str = "") -> StatusUpdate:
+        """The status of an order accepted, no dose of which is recorded yet."""
+        return StatusUpdate(order.prescription_id, ACCEPTED, code, reason, "", order.done, order.total, order.cell)
 
     # -- devices ------------------------------------------------------------------------
     def _bowl_holders(self) -> dict[str, str]:
@@ -566,25 +596,28 @@ class Dispatcher:
         self.formulary.decrement(container, self.formulary.stock(container), dose_id + "/empty")
 
     def _report(self, order: _Order) -> None:
-        """Publish an order's progress, or its final state once nothing is owed."""
+        """Record and publish an order's progress, or its final state once nothing is owed."""
+        update = self._progress(order)
+        self.ledger.set_prescription_state(order.prescription_id, _LEDGER_STATE[update.state],
+                                           update.reason if update.state == FAILED else "")
+        self.publish_status(update)
+
+    def _progress(self, order: _Order) -> StatusUpdate:
+        """An order's status once a dose of it is recorded: its progress, or its final state once
+        nothing is owed."""
         finished = order.done >= order.total and not self._owes(order.prescription_id)
         if not finished:
-            update = StatusUpdate(order.prescription_id, IN_PROGRESS, done=order.done,
-                                  total=order.total, cell=order.cell)
-            self.ledger.set_prescription_state(order.prescription_id, "in_progress")
-        elif order.failed:
-            item, text = order.failed[0]
+            return StatusUpdate(order.prescription_id, IN_PROGRESS, done=order.done, total=order.total,
+                                cell=order.cell)
+        if order.failed:
+            item = order.failed[0][0]
             failures = "; ".join(f"{i}: {t}" for i, t in order.failed)
             bowl = self._bowl_full(order)
             reason = f"{failures}; {bowl}" if bowl else failures
-            update = StatusUpdate(order.prescription_id, FAILED, "DOSE_FAILED", reason, item,
-                                  order.done, order.total, order.cell)
-            self.ledger.set_prescription_state(order.prescription_id, "failed", reason)
-        else:
-            update = StatusUpdate(order.prescription_id, DONE, reason=self._bowl_full(order), done=order.done,
-                                  total=order.total, cell=order.cell)
-            self.ledger.set_prescription_state(order.prescription_id, "done")
-        self.publish_status(update)
+            return StatusUpdate(order.prescription_id, FAILED, "DOSE_FAILED", reason, item,
+                                order.done, order.total, order.cell)
+        return StatusUpdate(order.prescription_id, DONE, reason=self._bowl_full(order), done=order.done,
+                            total=order.total, cell=order.cell)
 
     def exchange_bowl(self, cell: str, prescription_id: str, operator_id: str) -> str:
         """An operator has taken `prescription_id`'s bowl off `cell`'s lift and put a clean one
@@ -675,6 +708,13 @@ def _failure(record: DoseRecord) -> tuple[str, str]:
     """(item, why) of a dose that failed or missed its tolerance, for the order's reason."""
     return record.medicine, record.error_text or (
         f"{record.measured_g:.2f} g outside {record.target_g:.2f} ± {record.tolerance_g:.2f} g")
+
+
+def _dropped(record: DoseRecord) -> bool:
+    """A dose _drop_remaining recorded as failed after an earlier dose of its item failed: the one
+    record with the error CANCELLED whose outcome is not OUTCOME_CANCELLED (a device that cancels
+    answers with both: device_result, _record)."""
+    return record.error_code == errors.CANCELLED and record.outcome == OUTCOME_FAILED
 
 
 def _outcome_unknown(goal: Goal, reason: str) -> DeviceResult:

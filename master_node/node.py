@@ -160,10 +160,10 @@ class MasterNode(Node):
                                                 durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.add_post_set_parameters_callback(self._on_parameters)
         self._take_offline(self._param("offline_cells"))
-        self._publish_inventory()
         resumed = self.dispatcher.resume()
         if resumed:
             self.get_logger().warning(f"resumed {resumed} dose(s) from the ledger after a restart")
+        self._publish_inventory()  # after resume: it takes off the stock what was recorded before a stop
         self.get_logger().info(f"master ready; state in {state_dir}")
 
     def _make_authenticator(self):

@@ -484,3 +484,73 @@ def test_a_prescription_refused_for_the_ledger_is_told_it_waits_for_the_bowl_whe
     ledger.atomic = real_atomic
     d.submit(angelica("RX-B"))
     assert [s.code for s in cell.statuses if s.prescription_id == "RX-B"][-1] == "WAITING_FOR_BOWL"
+
+
+def latest(statuses) -> dict:
+    """Each prescription's last status, as a latched topic's late subscriber ends up with it."""
+    return {s.prescription_id: s for s in statuses}
+
+
+def test_a_restarted_master_tells_again_whose_bowl_and_packets_wait_and_who_waits_for_them(stores):
+    """The statuses the old master published went with its process: nobody was told that a
+    bowl waits, or why the cell's next prescription does not begin."""
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    finish_one(cell, d, angelica("RX-0"))
+    d.exchange_bowl("powder", "RX-0", "tech-7")  # taken away: nothing of it waits any more
+    finish_one(cell, d, angelica("RX-A"))  # its bowl waits
+    d.submit(angelica("RX-B"))  # waits for RX-A's bowl
+    d.submit(angelica("RX-C"))  # behind RX-B
+    d.submit({"id": "RX-H", "kind": "raw_herbs", "doses": 1, "prescriber": "Dr Lin",
+              "items": [{"medicine": "Chinese Angelica", "amount": 9.0, "unit": "g"}]})
+    answer_all(cell, d, errors.STALL, "claw stalled")  # RX-H fails; its packets wait all the same
+    before = latest(cell.statuses)
+    assert (before["RX-B"].code, before["RX-H"].state) == ("WAITING_FOR_BOWL", FAILED)
+    kept = ledger.prescriptions(), ledger.bowls()
+
+    restarted = FakeCell()
+    restarted.dispatcher(formulary, ledger).resume()
+    assert latest(restarted.statuses) == {pid: before[pid] for pid in ("RX-A", "RX-B", "RX-C", "RX-H")}
+    assert not restarted.sent
+    assert (ledger.prescriptions(), ledger.bowls()) == kept, "telling again is not a change of state"
+
+
+def test_a_restarted_master_tells_again_how_far_each_prescription_is(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(GRANULES)
+    first = cell.sent.pop(0)
+    d.on_result(first, DeviceResult(errors.OK, measured_g=first.target_g, device=f"/{first.queue}"))
+    d.submit({**GRANULES, "id": "RX-G2", "doses": 1})  # accepted with warnings, queued behind RX-G1
+    before = latest(cell.statuses)
+    assert (before["RX-G1"].state, before["RX-G1"].done) == (IN_PROGRESS, 1) and before["RX-G2"].reason
+    kept = ledger.prescriptions()
+
+    restarted = FakeCell()
+    restarted.dispatcher(formulary, ledger).resume()
+    assert latest(restarted.statuses) == before
+    assert ledger.prescriptions() == kept, "telling again is not a change of state"
+
+
+def test_a_failed_prescription_whose_bowl_waits_is_told_again_in_the_words_it_was_told(stores):
+    """Its failures as they came (not in planned order), and not the later doses of a failed item
+    that the master recorded failed without sending them."""
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    while cell.sent:  # shelf 2 fails first, though shelf 1 has the first item
+        goal = max(cell.sent, key=lambda g: g.queue)
+        cell.sent.remove(goal)
+        d.on_result(goal, DeviceResult(errors.STALL, f"{goal.queue} stalled", device=f"/{goal.queue}"))
+    d.submit({"id": "RX-H", "kind": "raw_herbs", "doses": 3, "prescriber": "Dr Lin",
+              "items": [{"medicine": "Chinese Angelica", "amount": 9.0, "unit": "g"}]})
+    answer_all(cell, d, errors.STALL, "claw stalled")  # its first packet: the other two are not sent
+    before = latest(cell.statuses)
+    assert before["RX-G1"].item != "當歸 Chinese Angelica" and before["RX-H"].reason.count("Angelica") == 1
+
+    restarted = FakeCell()
+    restarted.dispatcher(formulary, ledger).resume()
+    assert latest(restarted.statuses) == before

@@ -313,3 +313,19 @@ def test_a_new_prescription_goes_to_the_cell_with_a_clean_bowl_before_one_whose_
         assert p.final("RX-2").cell == "powder_b" and {g.prescription_id for g in p.sent} == {"RX-2"}
     finally:
         p.close()
+
+
+def test_a_restarted_master_tells_again_which_prescriptions_moved(tmp_path):
+    p = Pharmacy(tmp_path)
+    for pid in ("RX-1", "RX-2", "RX-3", "RX-4"):  # powder: 1, 3; powder_b: 2, 4
+        p.d.submit(granules(pid))
+    p.d.set_cell_online("powder_b", False)
+    before = {s.prescription_id: s for s in p.statuses}
+    assert before["RX-4"].code == "MOVED" and before["RX-3"].reason, "the fixture needs a move and a warning"
+    p.close()
+    again = Pharmacy(tmp_path)
+    try:
+        again.d.resume()
+        assert {s.prescription_id: s for s in again.statuses} == before
+    finally:
+        again.close()
