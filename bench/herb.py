@@ -42,6 +42,18 @@ grasps add scatter of their own. By the simulation's truth at ours' grasps there
 the grasp point accounts for about 40 % of the variance of log(expected / aimed) and the
 pieces that earlier grasps pushed aside under the jaws for much of the rest on some herbs.
 
+Also tried and not kept: aiming grasps off-centre, the width sized for k x the missing grams (the
+first grasp, or top-ups, apart) and removals asked for remove_gain x the excess. By the
+simulation at +-0.8 g on seeds 201-212 (253 first grasps), grams got / grams aimed has median
+1.03 on a first grasp with sd of its log 0.21 and little skew; top-ups median 0.94 (sd of log
+0.60), removals 0.93. A miss is about as costly either side (a top-up lands within 0.82 g sd, a
+removal 1.0 g), so moving where misses land cannot put more cycles inside the threshold:
+k 0.88-1.08 and remove_gain 0.8-1.25 moved grasps per packet by at most 0.15 from 1.917 as
+shipped (seed scatter about 0.09), none to fewer grasps at as low an error beyond that scatter at
++-0.8, 1.0 or 1.2 g, and k 0.88 stopped one run in 12 with a false EMPTY (three scant grasps). The best on
+seeds 201-224 (k 0.94 on top-ups) gave 0.374 g and 1.844 grasps on the benchmark's seeds
+against 0.432 g and 1.900 as shipped, within what three seeds scatter.
+
 The §3.1 experiment is the calibration benchmark's, taken from its run when none of the code
 it goes through has changed since (bench/calibration_herb.py, calibrate); the wall time then
 leaves it out. Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
