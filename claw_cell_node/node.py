@@ -50,7 +50,8 @@ Result = FillPacketWithHerb.Result
 Feedback = FillPacketWithHerb.Feedback
 Goal = FillPacketWithHerb.Goal
 PHASES = {Goal.PHASE_OPENING_DRAWER: "opening drawer", Goal.PHASE_CHECKING_TAG: "checking tag",
-          Goal.PHASE_GRASPING: "grasping", Goal.PHASE_WEIGHING: "weighing", Goal.PHASE_POURING: "pouring",
+          Goal.PHASE_GRASPING: "grasping", Goal.PHASE_WEIGHING: "weighing",
+          Goal.PHASE_CORRECTING: "correcting", Goal.PHASE_POURING: "pouring",
           Goal.PHASE_CLOSING_DRAWER: "closing drawer"}
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 class ClawCellNode(DeviceNode):

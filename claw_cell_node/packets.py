@@ -30,8 +30,9 @@ from dispense_common.journal import is_dose_id
 # The action's result codes beyond the controller's (dispense_msgs/action/FillPacketWithHerb).
 DEVICE_FAULT, INVALID_GOAL, VISION_FAILED, OUTCOME_UNKNOWN = 50, 53, 54, 55
 # Its feedback phases that this module reports.
-PHASE_OPENING_DRAWER, PHASE_CHECKING_TAG, PHASE_GRASPING, PHASE_WEIGHING, PHASE_POURING, PHASE_CLOSING_DRAWER = \
-    0, 1, 3, 4, 6, 8
+PHASE_OPENING_DRAWER, PHASE_CHECKING_TAG, PHASE_GRASPING, PHASE_WEIGHING, PHASE_CORRECTING, PHASE_POURING, \
+    PHASE_CLOSING_DRAWER = 0, 1, 3, 4, 5, 6, 8
+STEP_PHASES = {"grasp": PHASE_GRASPING, "weighed": PHASE_WEIGHING, "remove": PHASE_CORRECTING}  # retrieval's
 # assumption: the pan's reading drifts well under half a gram between packets (TAL220 + HX711),
 # so more than that is herb a failed packet left behind.
 PAN_EMPTY_G = 0.5
@@ -138,10 +139,10 @@ class PacketFiller:
             herb = self.herb
             out.container_tag = herb.tag
             cell, cell.cancel = herb.cell, cancel
-            feedback(PHASE_GRASPING)
             packet, herb.carried = fill_packet(
                 cell, herb.drawer, req.target_g, req.packet_index, model, strategy, req.dose_id, herb.carried,
-                req.last_packet, herb.result, on_weighed=lambda r: feedback(PHASE_WEIGHING, r.grasps, r.reading_g))
+                req.last_packet, herb.result,
+                on_step=lambda step, r: feedback(STEP_PHASES[step], r.grasps, r.reading_g))
             # The pour first: once it has ended the packet holds what was weighed, whatever the
             # arm's moves beside it (a park) may still fail with.
             cell.settle("pan")

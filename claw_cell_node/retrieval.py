@@ -125,20 +125,21 @@ def dispense_herb(cell: ClawCell, drawer: str, target_g: float, packets: list[in
 
 def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model: WidthModel,
                 strategy: Strategy, dose: str, carried: bool, last: bool, out: HerbResult,
-                on_weighed: Callable[[PacketResult], None] = lambda result: None) -> tuple[PacketResult, bool]:
+                on_step: Callable[[str, PacketResult], None] = lambda step, result: None) -> tuple[PacketResult, bool]:
     """Fill one packet from the open drawer. `carried`: the claw holds what it took back from the
     previous packet's pan, which goes onto this pan first. On the `last` packet the excess the
     claw takes back goes home to the drawer. Returns the packet's result and whether the claw now
     carries herbs to the next packet. The result is appended to `out.packets` before the first
     step and kept current, so after a failure it says the grasps made and the last pan reading.
-    A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS). `on_weighed(result)` is
-    called after every weighing, for progress reports."""
+    A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS). For progress reports,
+    `on_step(step, result)` is called before each grasp ("grasp") and removal ("remove") and
+    after each weighing ("weighed")."""
     result = PacketResult(packet, target_g, 0.0, 0, 0, cell.now(), 0.0, False)
     out.packets.append(result)
     if carried:
         cell.place()
         result.reading_g = cell.weigh(park_over=drawer if strategy.overlap else None)
-        on_weighed(result)
+        on_step("weighed", result)
         carried = False
     holding = False  # the claw holds what it took back from this packet's pan
     scant, scant_g = 0, 0.0  # grasps in a row that brought up next to nothing, and their grams
@@ -153,10 +154,11 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             cell.return_to(drawer)
             holding = False
         if error < 0:
+            on_step("grasp", result)
             before = result.reading_g
             result.reading_g = _grasp_more(cell, drawer, -error, before, model, strategy, out)
             result.grasps += 1
-            on_weighed(result)
+            on_step("weighed", result)
             gain = result.reading_g - before
             scant, scant_g = (scant + 1, scant_g + gain) if gain < SCANT_SHARE * -error else (0, 0.0)
             if scant >= SCANT_GRASPS:
@@ -166,10 +168,11 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
         else:
             # Whether the claw holds herbs is the controller's word, not the pan's drop: a
             # fragment the scale's 0.1 g step hides is still in the jaws.
+            on_step("remove", result)
             holding = cell.remove(strategy.remove_gain * error)
             result.reading_g = cell.weigh()
             result.removals += 1
-            on_weighed(result)
+            on_step("weighed", result)
     # Keep the last packet's excess for the drawer, an earlier packet's for the next pan.
     cell.pour(packet, dose, wait=not (strategy.overlap and not last))
     carried = holding

@@ -38,8 +38,9 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 TELEMETRY = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
 # How long a node that stops serving waits, by default, for its goals to make the mechanism safe:
 # a shelf stopped mid-dose homes the guide (the stop lost its position) and brings it back to the
-# lift, 27 s at the powder paper's speeds (sim_cell.yaml); the launcher waits longer than this
-# before it kills a device node (dispense_tools/launcher.py, DEVICE_STOP_GRACE_S).
+# lift, 27 s at the powder paper's speeds (sim_cell.yaml). The master waits longer for the answer
+# (its stop_timeout_s, 70 s), the launcher longer still before it kills a node
+# (dispense_tools/launcher.py, NODE_STOP_GRACE_S).
 STOP_TIMEOUT_S = 60.0
 RESULT_SEND_S = 0.2  # wall seconds for the executor to send the results of goals just stopped
 
@@ -175,8 +176,8 @@ class DeviceNode(LifecycleNode):
             count = len(self._cancels)
         if not count:
             return
-        self.get_logger().warning(f"{why}: stopping the {count} goal(s) in progress")
         wait_s = self.param("stop_timeout_s")
+        self.get_logger().warning(f"{why}: stopping the {count} goal(s) in progress (up to {wait_s:g} s)")
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline:
             with self._lock:
@@ -219,8 +220,8 @@ class DeviceNode(LifecycleNode):
 
     # -- lifecycle ----------------------------------------------------------------------
     def _on_driver_event(self, event) -> None:
-        # The serial reader thread can outlive the context (one ended under the node, as rclpy's
-        # own signal handler ends it); what arrives after that, or while it ends, has nowhere to go.
+        # The serial reader thread can outlive the context (one shut down under the node, as a
+        # test's or a composed process's may be); what arrives after that has nowhere to go.
         if not self.context.ok():
             return
         try:

@@ -4,8 +4,7 @@ ROS 2 launch is the usual tool for this; this launcher needs nothing but Python 
 runs where launch is not installed. It reads a cell file (config/example_cell.yaml), starts the
 simulated hardware first when the cell is simulated (its firmware models on pseudo-terminals),
 then one process per device node, the master and the recorder, and stops them on Ctrl-C,
-SIGTERM or SIGHUP: the device nodes, then the others (the master among them), then the
-simulated hardware, the recorder last.
+SIGTERM or SIGHUP: the nodes, then the simulated hardware, the recorder last.
 
     python -m dispense_tools.launcher --config config/example_cell.yaml [--rate 30] [--bag runs/x]
 
@@ -32,9 +31,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # caller names in the variable wins.
 FASTDDS_PROFILES = ROOT / "config" / "fastdds.xml"
 SIM_LABEL, RECORDER_LABEL = "sim_hardware", "recorder"
-# SIGTERM to SIGKILL for a device node: above its stop_timeout_s (60 s by default,
-# dispense_tools/device_node.py), in which a dose it was given stops and the mechanism is made safe.
-DEVICE_STOP_GRACE_S = 75.0
+# SIGTERM to SIGKILL for a node: above the master's stop_timeout_s (70 s by default), in which it
+# waits for the devices' answers, themselves given within the device nodes' (60 s) as they stop
+# their doses and make their mechanisms safe.
+NODE_STOP_GRACE_S = 75.0
 
 
 class LaunchError(RuntimeError):
@@ -84,7 +84,6 @@ class Launcher:
         self.seed = seed
         self.extra_params = extra_params or {}
         self.procs: list[tuple[str, subprocess.Popen]] = []
-        self.device_labels: set[str] = set()
         self.ports: dict[str, str] = {}
 
     def _env(self) -> dict:
@@ -148,8 +147,6 @@ class Launcher:
         argv = [sys.executable, "-m", node["module"],
                 *ros_args(node["name"], node.get("namespace", ""), params, files)]
         label = (node.get("namespace", "").strip("/") + "/" + node["name"]).strip("/")
-        if "device" in node:
-            self.device_labels.add(label)
         self._spawn(label, argv)
 
     def check(self) -> list[str]:
@@ -168,19 +165,17 @@ class Launcher:
                 parts.append(f"{label} exited with code {proc.returncode}:\n" + "\n".join(tail))
         return "\n".join(parts)
 
-    def stop(self, grace_s: float = 10.0, device_grace_s: float = DEVICE_STOP_GRACE_S) -> None:
+    def stop(self, grace_s: float = NODE_STOP_GRACE_S) -> None:
         # A second Ctrl-C, or a SIGTERM after it, must not abandon children half-stopped.
         with stop_signals(signal.SIG_IGN):
-            # The device nodes first, while the simulated hardware still answers: a device node
-            # stopping makes its mechanism safe (a goal stopped, a drawer closed), as it would
-            # with a real controller, which does not go away with the software, and answers its
-            # goal with what it weighed. The master next, once it has recorded those answers; the
-            # recorder last: what the others publish as they stop (a dose stopped half-way, its
-            # record, the prescription's status) belongs in the bag.
-            nodes = [p for p in reversed(self.procs) if p[0] not in (SIM_LABEL, RECORDER_LABEL)]
-            devices = [p for p in nodes if p[0] in self.device_labels]
-            self._terminate(devices, device_grace_s)
-            self._terminate([p for p in nodes if p not in devices], grace_s)
+            # The nodes first, all at once as ros2 launch stops them, while the simulated
+            # hardware still answers: a device node stopping makes its mechanism safe (a goal
+            # stopped, a drawer closed), as it would with a real controller, which does not go
+            # away with the software, and answers its goal with what it weighed; the master sends
+            # nothing more and records those answers. The recorder last: what the others publish
+            # as they stop (a dose stopped half-way, its record, the prescription's status)
+            # belongs in the bag.
+            self._terminate([p for p in reversed(self.procs) if p[0] not in (SIM_LABEL, RECORDER_LABEL)], grace_s)
             for label in (SIM_LABEL, RECORDER_LABEL):
                 self._terminate([p for p in self.procs if p[0] == label], grace_s)
             self.procs.clear()

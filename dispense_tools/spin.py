@@ -7,8 +7,9 @@ meant. That is a shutdown like any other, so it is raised as one: no traceback i
 
 A device node must not lose its context at the signal, though: a dose in progress is stopped
 by the node (`DeviceNode.stop_goals`), and its result, the grams weighed and where they are,
-goes out over that context. Device nodes therefore start rclpy without its signal handler and
-spin with `spin_until_signal`, which stops their work first.
+goes out over that context; nor may the master, which records that result
+(`MasterNode.stop_dispatching`). They therefore start rclpy without its signal handler and spin
+with `spin_until_signal`, which stops their work first.
 """
 import signal
 import threading
@@ -17,9 +18,8 @@ from rclpy.executors import ExternalShutdownException
 
 from dispense_tools.signals import stop_signals
 
-# How long the main thread waits in the middleware at a time: a Python signal handler runs only
-# once it is back, so this bounds how late a stop begins.
-SIGNAL_POLL_S = 0.1
+# How often the main thread looks for a stop signal while the executor spins on its own thread.
+SIGNAL_POLL_S = 0.2
 
 
 def spin(executor) -> None:
@@ -34,20 +34,35 @@ def spin(executor) -> None:
 
 
 def spin_until_signal(executor, stop_work) -> None:
-    """Spin on this, the main, thread until Ctrl-C, SIGTERM or SIGHUP; then call
-    stop_work(why) on a thread of its own while the executor goes on spinning, so that what the
-    work still sends (a goal's result, a last status) goes out; return once it has. The caller
-    must have started rclpy with `signal_handler_options=SignalHandlerOptions.NO`, or rclpy
-    ends the context at the signal, before any of that."""
+    """Spin the executor on a thread of its own until Ctrl-C, SIGTERM or SIGHUP; then call
+    stop_work(why) on this, the main, thread while the executor goes on spinning, so that what
+    the work still sends (a goal's result, a last status) goes out; then stop the executor. The
+    caller must have started rclpy with `signal_handler_options=SignalHandlerOptions.NO`, or
+    rclpy ends the context at the signal, before any of that. A callback's exception is raised
+    here, as spin() raises it."""
+    failures = []
+
+    def run():
+        try:
+            spin(executor)
+        except ExternalShutdownException:
+            pass
+        except BaseException as exc:
+            failures.append(exc)
+
     received = []
+    # Python runs signal handlers on the main thread only, and only between its own steps: an
+    # executor waiting in the middleware there would not see a signal until something woke it.
     with stop_signals(lambda signum, _frame: received.append(signum)):
-        while not received and executor.context.ok():
-            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
-        if not received:
-            return
-        stopping = threading.Thread(target=stop_work, args=(f"{signal.Signals(received[0]).name} received",),
-                                    name="stopping")
-        stopping.start()
-        while stopping.is_alive() and executor.context.ok():
-            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
-        stopping.join()
+        spinner = threading.Thread(target=run, name="executor", daemon=True)
+        spinner.start()
+        while spinner.is_alive() and not received:
+            spinner.join(SIGNAL_POLL_S)
+        if spinner.is_alive():
+            try:
+                stop_work(f"{signal.Signals(received[0]).name} received")
+            finally:
+                executor.shutdown()
+                spinner.join()
+    if failures:
+        raise failures[0]

@@ -131,6 +131,7 @@ class Dispatcher:
         self._out_of_service: dict[str, str] = {}  # queue -> why its device cannot serve
         self._sent_before_restart: set[str] = set()  # dose ids a device may have begun unrecorded
         self._offline_cells: set[str] = set()
+        self._dispatching = True  # False once the master is stopping (stop_dispatching)
         self._queue_cell = {box.queue: box.cell for box in formulary.containers()}
         self._cell_kind = {box.cell: box.form for box in formulary.containers()}
         # Off only where something outside the cell takes each bowl (packets) away on its own.
@@ -436,7 +437,16 @@ class Dispatcher:
                 holders[cell] = pid
         return holders
 
+    def stop_dispatching(self) -> None:
+        """The master is stopping: send no more goals. Their doses stay planned in the ledger for
+        the next start to send, and the answers to goals in flight are still recorded. Goals
+        sent to devices that are stopping too would be refused, and recorded as failed."""
+        with self._lock:
+            self._dispatching = False
+
     def _pump(self) -> None:
+        if not self._dispatching:
+            return
         doomed = []
         for queue in self._out_of_service:
             goals = self._queues.get(queue)

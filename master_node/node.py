@@ -17,6 +17,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from dispense_common import errors, signing, state_lock
 from dispense_common.ledger import DatabaseFileError, Ledger
@@ -27,7 +28,7 @@ from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Invent
 from dispense_msgs.srv import ExchangeBowl, GetClawCalibration, GetInventory, Refill, SetClawCalibration
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
-from dispense_tools.spin import spin
+from dispense_tools.spin import spin_until_signal
 from master_node import sendings
 from master_node.dispatcher import Backlog, DeviceResult, Dispatcher, StatusUpdate
 from master_node.formulary import DATA_DIR, HERB_QUEUE, Formulary, FormularyError
@@ -83,6 +84,9 @@ class MasterNode(Node):
         self._declare("state_dir", "runs/state", "where the formulary and ledger databases live")
         self._declare("data_dir", str(DATA_DIR), "formulary data (medicines, rules, cell layouts) to seed from")
         self._declare("claw_cell_namespace", "/claw_cell", "namespace of the herb-claw cell")
+        # Above the device nodes' own stop_timeout_s (60 s), in which they answer what they stop.
+        self._declare("stop_timeout_s", 70.0, "wall seconds a stopping master (given a stop signal) waits "
+                                              "for the answers to the goals in progress")
         self._declare("offline_cells", "", "cells out of service, comma-separated: they finish what they "
                       "have begun, and their other prescriptions move to cells that can take them")
         self._declare("controller", "ours", "discharge controller asked of the shelves: ours or paper")
@@ -124,6 +128,7 @@ class MasterNode(Node):
         # A goal goes straight to a ready server; otherwise it waits here and a timer sends it
         # when the server appears, so no callback ever waits for discovery.
         self._outbox: list = []
+        self._stopping = False  # set by stop_dispatching: the outbox sends nothing more
         self._sendings = sendings.GoalSendings()
         self._started: dict[str, float] = {}
         self.create_timer(OUTBOX_PERIOD_S, self._flush_outbox)
@@ -256,6 +261,8 @@ class MasterNode(Node):
             self._outbox.append(goal)
 
     def _flush_outbox(self):
+        if self._stopping:
+            return
         now = time.monotonic()
         for goal in self._sendings.overdue(now, GOAL_RESPONSE_TIMEOUT_S):  # lost with a server gone away?
             self.get_logger().warning(f"{goal.dose_id}: no answer from {goal.queue}; sending it again")
@@ -268,6 +275,26 @@ class MasterNode(Node):
             elif client.server_is_ready():
                 self._outbox.remove(goal)
                 self._transmit(goal, client)
+
+    def stop_dispatching(self, why: str) -> None:
+        """Before the master stops (a stop signal, main): send nothing more, and wait up to
+        stop_timeout_s for the answers to the goals in progress. The devices, stopped with the
+        cell, stop those doses and answer with what they weighed; recorded, each is a dose on
+        record rather than one whose outcome the next start can only call unknown."""
+        self._stopping = True
+        self.dispatcher.stop_dispatching()
+        wait_s = self._param("stop_timeout_s")
+        deadline = time.monotonic() + wait_s
+        # in_progress() copies under the GIL; the executor's thread changes the sendings meanwhile.
+        if self._sendings.in_progress():
+            self.get_logger().warning(f"{why}: sending nothing more; waiting up to {wait_s:g} s for the "
+                                      f"answers to {', '.join(sorted(self._sendings.in_progress()))}")
+        while self._sendings.in_progress() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = self._sendings.in_progress()
+        if left:
+            self.get_logger().error(f"{why}: no answer to {', '.join(sorted(left))} after {wait_s:g} s; the "
+                                    "next start asks their devices again")
 
     def _transmit(self, goal, client):
         self._started[goal.dose_id] = self.get_clock().now().nanoseconds / 1e9
@@ -472,13 +499,13 @@ def device_result(goal, status: int, r, unknown, start: float, end: float) -> De
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)  # see spin_until_signal
     node = None
     try:
         node = MasterNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        spin(executor)
+        spin_until_signal(executor, node.stop_dispatching)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (state_lock.StateDirInUse, DatabaseFileError, FormularyError) as exc:  # said plainly, not as a traceback

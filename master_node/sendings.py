@@ -49,6 +49,10 @@ class GoalSendings:
         del self._awaiting[dose_id]
         return REFUSED
 
+    def in_progress(self) -> set[str]:
+        """Doses sent and not yet recorded: awaiting an answer, or accepted and awaiting a result."""
+        return set(self._awaiting) | self._followed
+
     def finished(self, dose_id: str) -> None:
         """The dose is recorded: answers still to come for it are ignored."""
         self._followed.discard(dose_id)

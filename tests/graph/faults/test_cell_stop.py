@@ -1,7 +1,9 @@
 """A cell stopped in the middle of a dose (Ctrl-C or SIGTERM to the launcher, `make sim`) keeps
-that dose's record: the device stops the dose and answers with what it weighed before the master
-stops, and the master records it. Every node its own process, on simulated hardware: a shelf
-stopped while it discharges, a claw cell while herbs lie on its pan."""
+that dose's record: the device stops the dose and answers with what it weighed, and the master,
+stopping too, records it before it exits; the prescription's other doses stay planned for the
+next start, not sent to devices that are stopping (which refused them, and each was recorded as
+failed). Every node its own process, on simulated hardware: a shelf stopped while it
+discharges, a claw cell while herbs lie on its pan."""
 import threading
 
 import pytest
@@ -14,9 +16,12 @@ from tests.graph.cell_client import running_cell
 pytestmark = pytest.mark.timeout(300)
 
 POWDER = {"id": "RX-STOP-1", "prescriber": "Dr Lin", "kind": "granules", "doses": 1,
-          "items": [{"medicine": "Chinese Angelica", "amount": 1.5, "unit": "g"}]}
+          "items": [{"medicine": "Chinese Angelica", "amount": 1.5, "unit": "g"},
+                    {"medicine": "Dwarf Lilyturf Tuber", "amount": 1.5, "unit": "g"},
+                    {"medicine": "Liquorice Root", "amount": 1.0, "unit": "g"}]}
 HERB = {"id": "RX-STOP-2", "prescriber": "Dr Lin", "kind": "raw_herbs", "doses": 1, "formula": "test",
-        "items": [{"medicine": "Barbary Wolfberry", "amount": 4, "unit": "mace"}]}
+        "items": [{"medicine": "Barbary Wolfberry", "amount": 4, "unit": "mace"},
+                  {"medicine": "川楝子", "amount": 1.5, "unit": "mace"}]}
 CASES = {
     # cell file, order, the device's action, when to stop, what the record says is left
     "shelf discharging": ("config/powder_only_cell.yaml", POWDER, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot",
@@ -45,8 +50,10 @@ def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path,
     try:
         records = ledger.records(order["id"])
         unresolved = ledger.unresolved(order["id"])
+        planned = ledger.pending(order["id"])
     finally:
         ledger.close()
-    assert records and not unresolved, (records, unresolved)
+    assert len(records) == 1 and not unresolved, (records, unresolved)
+    assert len(planned) == len(order["items"]) - 1, planned
     record = records[0]
     assert record.outcome == OUTCOME_CANCELLED and left in record.error_text, record

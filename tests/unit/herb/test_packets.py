@@ -147,13 +147,14 @@ def test_result_codes_are_the_actions():
         (Result.DEVICE_FAULT, Result.INVALID_GOAL, Result.VISION_FAILED, Result.OUTCOME_UNKNOWN)
     Goal = FillPacketWithHerb.Goal
     assert (packets.PHASE_OPENING_DRAWER, packets.PHASE_CHECKING_TAG, packets.PHASE_GRASPING, packets.PHASE_WEIGHING,
-            packets.PHASE_POURING, packets.PHASE_CLOSING_DRAWER) == (
+            packets.PHASE_CORRECTING, packets.PHASE_POURING, packets.PHASE_CLOSING_DRAWER) == (
         Goal.PHASE_OPENING_DRAWER, Goal.PHASE_CHECKING_TAG, Goal.PHASE_GRASPING, Goal.PHASE_WEIGHING,
-        Goal.PHASE_POURING, Goal.PHASE_CLOSING_DRAWER)
+        Goal.PHASE_CORRECTING, Goal.PHASE_POURING, Goal.PHASE_CLOSING_DRAWER)
 
 
-def test_feedback_reports_the_pan_after_every_weighing(cell):
-    """An operator watching a packet sees each grasp land and the grams grow, not only its pour."""
+def test_feedback_reports_each_grasp_and_the_pan_after_every_weighing(cell):
+    """An operator watching a packet sees each grasp begin and land and the grams grow, not only
+    its pour."""
     filler, _, _, _ = cell
     seen = []
     out = filler.fill(request(0, target_g=30.0), threading.Event(),
@@ -163,6 +164,8 @@ def test_feedback_reports_the_pan_after_every_weighing(cell):
     counts = [grasps for grasps, _ in weighed]  # a removal is weighed too, at the same count
     assert counts == sorted(counts) and set(range(1, out.grasps + 1)) <= set(counts), seen
     assert weighed[-1][1] == out.measured_g and weighed[0][1] < weighed[-1][1]
+    phases = [phase for phase, _, _ in seen]
+    assert phases.count(packets.PHASE_GRASPING) == out.grasps  # each grasp said as it begins
     assert seen[-1][0] == packets.PHASE_POURING
 
 

@@ -554,3 +554,21 @@ def test_a_failed_prescription_whose_bowl_waits_is_told_again_in_the_words_it_wa
     restarted = FakeCell()
     restarted.dispatcher(formulary, ledger).resume()
     assert latest(restarted.statuses) == before
+
+
+def test_a_master_that_stops_dispatching_records_the_answers_in_flight_and_sends_nothing_more(stores):
+    """The cell stopping: the devices stop too, and would refuse every further goal, each then
+    recorded as failed; the doses not sent stay planned for the next start."""
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit(GRANULES)
+    in_flight = list(cell.sent)
+    cell.sent.clear()
+    d.stop_dispatching()
+    for goal in in_flight:
+        d.on_result(goal, DeviceResult(errors.CANCELLED, "node stopping", device=f"/{goal.queue}", cancelled=True))
+    assert not cell.sent
+    assert [r.dose_id for r in ledger.records("RX-G1")] == sorted(g.dose_id for g in in_flight)
+    planned = {dose["dose_id"] for dose in ledger.pending("RX-G1")}
+    assert planned and not planned & {g.dose_id for g in in_flight}

@@ -1,7 +1,7 @@
-"""Launcher.stop on stand-in processes (no ROS): the device nodes stop first, while the simulated
-hardware still answers them (a node stopping makes its mechanism safe) and the master still
-records what they answer, then the master, then the simulated hardware, then the recorder, so
-the bag keeps what they publish as they stop; and Ctrl-C works again afterwards."""
+"""Launcher.stop on stand-in processes (no ROS): the nodes stop first, all at once (the master
+records what the device nodes answer as they stop), while the simulated hardware still answers
+them (a node stopping makes its mechanism safe), then the simulated hardware, then the recorder,
+so the bag keeps what they publish as they stop; and Ctrl-C works again afterwards."""
 import signal
 import sys
 import time
@@ -22,9 +22,8 @@ while True:
 """
 
 
-def test_devices_stop_before_the_master_the_hardware_after_them_the_recorder_last(tmp_path):
+def test_nodes_stop_before_the_hardware_the_recorder_last_and_ctrl_c_works_afterwards(tmp_path):
     launcher = Launcher({}, tmp_path)
-    launcher.device_labels = {"shelf_1"}
     out = tmp_path / "stopped.txt"
     for label in ("sim_hardware", "shelf_1", "master", "recorder"):
         launcher._spawn(label, [sys.executable, "-c", CHILD, label, str(out)])
@@ -37,7 +36,7 @@ def test_devices_stop_before_the_master_the_hardware_after_them_the_recorder_las
     stopped = dict(line.split() for line in out.read_text().splitlines())
     assert set(stopped) == {"sim_hardware", "shelf_1", "master", "recorder"}
     # Each writes the time it was told to stop and then takes its moment: told after the others ended.
-    assert float(stopped["master"]) > float(stopped["shelf_1"]) + 0.25
-    assert float(stopped["sim_hardware"]) > float(stopped["master"]) + 0.25
+    assert abs(float(stopped["master"]) - float(stopped["shelf_1"])) < 0.25
+    assert float(stopped["sim_hardware"]) > max(float(stopped[k]) for k in ("shelf_1", "master")) + 0.25
     assert float(stopped["recorder"]) > float(stopped["sim_hardware"])
     assert signal.getsignal(signal.SIGINT) is before and launcher.procs == []
