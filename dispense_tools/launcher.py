@@ -165,7 +165,7 @@ class Launcher:
                 parts.append(f"{label} exited with code {proc.returncode}:\n" + "\n".join(tail))
         return "\n".join(parts)
 
-    def stop(self, grace_s: float = NODE_STOP_GRACE_S) -> None:
+    def stop(self, grace_s: float = 10.0, node_grace_s: float = NODE_STOP_GRACE_S) -> None:
         # A second Ctrl-C, or a SIGTERM after it, must not abandon children half-stopped.
         with stop_signals(signal.SIG_IGN):
             # The nodes first, all at once as ros2 launch stops them, while the simulated
@@ -175,7 +175,8 @@ class Launcher:
             # nothing more and records those answers. The recorder last: what the others publish
             # as they stop (a dose stopped half-way, its record, the prescription's status)
             # belongs in the bag.
-            self._terminate([p for p in reversed(self.procs) if p[0] not in (SIM_LABEL, RECORDER_LABEL)], grace_s)
+            self._terminate([p for p in reversed(self.procs) if p[0] not in (SIM_LABEL, RECORDER_LABEL)],
+                            node_grace_s)
             for label in (SIM_LABEL, RECORDER_LABEL):
                 self._terminate([p for p in self.procs if p[0] == label], grace_s)
             self.procs.clear()

@@ -437,6 +437,10 @@ class Dispatcher:
                 holders[cell] = pid
         return holders
 
+    @property
+    def dispatching(self) -> bool:
+        return self._dispatching
+
     def stop_dispatching(self) -> None:
         """The master is stopping: send no more goals. Their doses stay planned in the ledger for
         the next start to send, and the answers to goals in flight are still recorded. Goals

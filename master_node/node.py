@@ -128,7 +128,6 @@ class MasterNode(Node):
         # A goal goes straight to a ready server; otherwise it waits here and a timer sends it
         # when the server appears, so no callback ever waits for discovery.
         self._outbox: list = []
-        self._stopping = False  # set by stop_dispatching: the outbox sends nothing more
         self._sendings = sendings.GoalSendings()
         self._started: dict[str, float] = {}
         self.create_timer(OUTBOX_PERIOD_S, self._flush_outbox)
@@ -261,7 +260,7 @@ class MasterNode(Node):
             self._outbox.append(goal)
 
     def _flush_outbox(self):
-        if self._stopping:
+        if not self.dispatcher.dispatching:  # stopping: the outbox sends nothing more either
             return
         now = time.monotonic()
         for goal in self._sendings.overdue(now, GOAL_RESPONSE_TIMEOUT_S):  # lost with a server gone away?
@@ -281,17 +280,17 @@ class MasterNode(Node):
         stop_timeout_s for the answers to the goals in progress. The devices, stopped with the
         cell, stop those doses and answer with what they weighed; recorded, each is a dose on
         record rather than one whose outcome the next start can only call unknown."""
-        self._stopping = True
         self.dispatcher.stop_dispatching()
         wait_s = self._param("stop_timeout_s")
         deadline = time.monotonic() + wait_s
         # in_progress() copies under the GIL; the executor's thread changes the sendings meanwhile.
-        if self._sendings.in_progress():
-            self.get_logger().warning(f"{why}: sending nothing more; waiting up to {wait_s:g} s for the "
-                                      f"answers to {', '.join(sorted(self._sendings.in_progress()))}")
-        while self._sendings.in_progress() and time.monotonic() < deadline:
-            time.sleep(0.05)
         left = self._sendings.in_progress()
+        if left:
+            self.get_logger().warning(f"{why}: sending nothing more; waiting up to {wait_s:g} s for the "
+                                      f"answers to {', '.join(sorted(left))}")
+        while left and time.monotonic() < deadline:
+            time.sleep(0.05)
+            left = self._sendings.in_progress()
         if left:
             self.get_logger().error(f"{why}: no answer to {', '.join(sorted(left))} after {wait_s:g} s; the "
                                     "next start asks their devices again")
