@@ -23,11 +23,11 @@ Goal = DispenseFromGallipot.Goal
 Result = DispenseFromGallipot.Result
 
 
-def shelf_args(tmp):
+def shelf_args(tmp, sim_rate: float = 0.0):
     return python_cmd("-m", "shelf_weigher_node.node", "--ros-args", "-r", "__ns:=/shelf_1",
                       "--params-file", "config/params/shelf_1.yaml", "-p", "driver:=sim",
                       "-p", "sim_config:=config/sim_cell.yaml", "-p", "sim_device:=shelf_1",
-                      "-p", f"state_dir:={tmp / 'state'}")
+                      "-p", f"sim_rate:={sim_rate}", "-p", f"state_dir:={tmp / 'state'}")
 
 
 def dose_waiting_for_the_lift(client, dose_id: str, log, phase: int = Goal.PHASE_WAITING_FOR_LIFT,
@@ -95,10 +95,14 @@ def test_deactivating_the_shelf_mid_dose_answers_the_goal_first(tmp_path):
 def test_a_shelf_stopped_by_sigterm_mid_discharge_answers_the_goal_with_what_it_weighed(tmp_path):
     """SIGTERM (the launcher's stop, a service manager's) used to end the node's context at once:
     the dose stopped, but its result, the grams in the spoon, never went out, and the master
-    could only call the dose's outcome unknown."""
+    could only call the dose's outcome unknown.
+
+    The firmware is paced at 4 sim s per wall s: as fast as it could go, a loaded machine let
+    the 8 g finish discharging between the 1 g feedback and the signal, and the stop then came
+    before retracting instead of mid-discharge."""
     env = graph_env()
     log = tmp_path / "shelf.log"
-    with open(log, "w") as out, running(shelf_args(tmp_path), env, lifetime_s=100, stdout=out, stderr=out) as proc, \
+    with open(log, "w") as out, running(shelf_args(tmp_path, sim_rate=4.0), env, lifetime_s=100, stdout=out, stderr=out) as proc, \
             spinning_node("sigterm_test", int(env["ROS_DOMAIN_ID"])) as node:
         client = ActionClient(node, DispenseFromGallipot, "/shelf_1/dispense_from_gallipot")
         assert client.wait_for_server(timeout_sec=30.0), log.read_text()[-2000:]
