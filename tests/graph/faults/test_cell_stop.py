@@ -38,7 +38,9 @@ CASES = {
 def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path, case):
     cell_file, order, action, server, now, left = CASES[case]
     reached, seen = threading.Event(), []
-    with running_cell(tmp_path, cell_file, rate=5.0) as (launcher, cell):
+    # Paced at 2 sim s per wall s: the stopped granule dose is 1.5 g, a few sim s of discharge,
+    # and the stop must land before it ends even on a loaded machine.
+    with running_cell(tmp_path, cell_file, rate=2.0) as (launcher, cell):
         cell.create_subscription(action.Impl.FeedbackMessage, f"{server}/_action/feedback",
                                  lambda msg: (seen.append(msg.feedback), reached.set() if now(msg.feedback) else None),
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
