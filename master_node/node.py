@@ -42,6 +42,11 @@ RECORDS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
 INTAKE = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 GOAL_RESPONSE_TIMEOUT_S = 5.0
 OUTBOX_PERIOD_S = 0.1  # only goals whose server is not up yet, and lost answers, wait this long
+# How long a stopping master still waits for the answer to a goal whose server has left the
+# graph (sendings.StopWait): a device node that stops answers first, then ends, so its answer is
+# already on its way; only a device that died (its process killed, which the graph notices after
+# DDS's lease, measured 19.6 s) leaves a goal that no answer will come to.
+SERVER_GONE_S = 1.0
 
 
 def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog, queues,
@@ -279,18 +284,24 @@ class MasterNode(Node):
         """Before the master stops (a stop signal, main): send nothing more, and wait up to
         stop_timeout_s for the answers to the goals in progress. The devices, stopped with the
         cell, stop those doses and answer with what they weighed; recorded, each is a dose on
-        record rather than one whose outcome the next start can only call unknown."""
+        record rather than one whose outcome the next start can only call unknown. A goal whose
+        device has left the graph is not waited for: its answer cannot come."""
         self.dispatcher.stop_dispatching()
         wait_s = self._param("stop_timeout_s")
         deadline = time.monotonic() + wait_s
-        # in_progress() copies under the GIL; the executor's thread changes the sendings meanwhile.
+        waiting = sendings.StopWait(SERVER_GONE_S)
         left = self._sendings.in_progress()
         if left:
             self.get_logger().warning(f"{why}: sending nothing more; waiting up to {wait_s:g} s for the "
                                       f"answers to {', '.join(sorted(left))}")
         while left and time.monotonic() < deadline:
             time.sleep(0.05)
-            left = self._sendings.in_progress()
+            left, gone = waiting.still_waiting(self._sendings.in_progress(),
+                                               lambda queue: self._device_clients[queue].server_is_ready(),
+                                               time.monotonic())
+            if gone:
+                self.get_logger().error(f"{why}: no answer to {', '.join(sorted(gone))}: its device has left "
+                                        "the graph; the next start asks it again")
         if left:
             self.get_logger().error(f"{why}: no answer to {', '.join(sorted(left))} after {wait_s:g} s; the "
                                     "next start asks their devices again")

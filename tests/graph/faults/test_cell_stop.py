@@ -3,8 +3,12 @@ that dose's record: the device stops the dose and answers with what it weighed, 
 stopping too, records it before it exits; the prescription's other doses stay planned for the
 next start, not sent to devices that are stopping (which refused them, and each was recorded as
 failed). Every node its own process, on simulated hardware: a shelf stopped while it
-discharges, a claw cell while herbs lie on its pan."""
+discharges, a claw cell while herbs lie on its pan; and a shelf that died mid-dose, whose
+answer the stopping master does not wait for."""
+import os
+import signal
 import threading
+import time
 
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -59,3 +63,34 @@ def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path,
     assert len(planned) == len(order["items"]) - 1, planned
     record = records[0]
     assert record.outcome == OUTCOME_CANCELLED and left in record.error_text, record
+
+
+def test_a_cell_stopped_after_a_shelf_died_mid_dose_does_not_wait_for_its_answer(tmp_path):
+    """The master waited its whole stop_timeout_s (70 s) for the answer of a shelf whose process
+    had been killed; it now stops once the graph has noticed the shelf gone (DDS's lease, about
+    20 s), and the dose stays dispatched for the next start to ask the shelf about."""
+    cell_file, order, action, server, now, _ = CASES["shelf discharging"]
+    reached = threading.Event()
+    with running_cell(tmp_path, cell_file, rate=2.0) as (launcher, cell):
+        cell.create_subscription(action.Impl.FeedbackMessage, f"{server}/_action/feedback",
+                                 lambda msg: reached.set() if now(msg.feedback) else None,
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        cell.submit(order)
+        assert reached.wait(180.0), "the dose never got that far"
+        shelf = dict(launcher.procs)["shelf_1/shelf_weigher"]
+        os.killpg(shelf.pid, signal.SIGKILL)
+        shelf.wait(timeout=10.0)
+        stopping = time.monotonic()
+        launcher.stop()
+        stop_s = time.monotonic() - stopping
+
+    master_log = (tmp_path / "logs" / "master.log").read_text()
+    assert stop_s < 45.0, (stop_s, master_log[-2000:])
+    assert "its device has left the graph" in master_log, master_log[-2000:]
+    ledger = Ledger(str(tmp_path / "state" / "ledger.sqlite"))
+    try:
+        assert not ledger.records(order["id"])
+        assert len(ledger.unresolved(order["id"])) == 1
+        assert len(ledger.pending(order["id"])) == len(order["items"]) - 1
+    finally:
+        ledger.close()

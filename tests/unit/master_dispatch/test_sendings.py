@@ -1,9 +1,9 @@
 """Which answer to a goal sent more than once the master acts on (master_node.sendings)."""
 from types import SimpleNamespace
 
-from master_node.sendings import FOLLOW, IGNORE, REFUSED, GoalSendings
+from master_node.sendings import FOLLOW, IGNORE, REFUSED, GoalSendings, StopWait
 
-GOAL = SimpleNamespace(dose_id="RX-1/0/0/0")
+GOAL = SimpleNamespace(dose_id="RX-1/0/0/0", queue="shelf_1")
 DOSE = GOAL.dose_id
 
 
@@ -63,3 +63,31 @@ def test_answers_after_the_dose_is_recorded_are_ignored():
     assert s.answered(DOSE, accepted=True) == IGNORE
     assert s.answered(DOSE, accepted=True) == IGNORE
     assert s.overdue(now=100.0, timeout_s=5.0) == []
+
+
+def test_in_progress_names_each_dose_sent_until_it_is_recorded():
+    s = GoalSendings()
+    s.sent(GOAL, now=0.0)
+    assert s.in_progress() == {DOSE: GOAL}
+    assert s.answered(DOSE, accepted=True) == FOLLOW
+    assert s.in_progress() == {DOSE: GOAL}  # accepted: its result is still to come
+    s.finished(DOSE)
+    assert s.in_progress() == {}
+
+
+def test_a_stopping_master_gives_up_only_on_goals_whose_server_stays_gone():
+    herb_goal = SimpleNamespace(dose_id="RX-2/0/0/0", queue="claw_cell")
+    in_progress = {DOSE: GOAL, herb_goal.dose_id: herb_goal}
+    ready = {"shelf_1": True, "claw_cell": True}
+    wait = StopWait(gone_s=1.0)
+    assert wait.still_waiting(in_progress, ready.get, now=0.0) == (in_progress, set())
+    ready["shelf_1"] = False
+    assert wait.still_waiting(in_progress, ready.get, now=0.5) == (in_progress, set())
+    ready["shelf_1"] = True  # back (a blip in discovery): the wait starts again
+    assert wait.still_waiting(in_progress, ready.get, now=1.2) == (in_progress, set())
+    ready["shelf_1"] = False
+    assert wait.still_waiting(in_progress, ready.get, now=1.4) == (in_progress, set())
+    left, gone = wait.still_waiting(in_progress, ready.get, now=2.4)
+    assert left == {herb_goal.dose_id: herb_goal} and gone == {DOSE}
+    # Given up once: not named again, nor waited for, while the sendings still hold it.
+    assert wait.still_waiting(in_progress, ready.get, now=3.0) == ({herb_goal.dose_id: herb_goal}, set())
