@@ -41,7 +41,8 @@ class LiftNode(DeviceNode):
         self._declare("profile", "scurve", "lift motion profile: scurve or trapezoid")
         self._declare("telemetry_hz", 5.0, "axis telemetry to the host while it moves, Hz")
         self._declare("hold_timeout_s", 120.0, "longest hold at a shelf without release, wall seconds; "
-                      "after it the lift leaves a shelf whose platform is seen retracted")
+                      "after it the lift leaves a shelf whose platform is seen retracted by its node, "
+                      "still on the graph")
         self._declare("shelves_namespace", "", "namespace of the shelves' nodes (shelf_N beneath it); "
                       "empty: the one the lift's own namespace is in")
         self._declare("check_platforms", True, "home, and leave a shelf past its hold, only once the shelves' "
@@ -49,7 +50,7 @@ class LiftNode(DeviceNode):
                       "interlock keeps the lift from moving into a platform")
         self._declare("platform_wait_s", 60.0, "wait at activation for every shelf's platform to be seen "
                       "retracted before the lift reports (FAULT) why it does not home, wall seconds")
-        self.schedule = LiftSchedule(self._platform_in, self.param("hold_timeout_s"))
+        self.schedule = LiftSchedule(self._may_leave, self.param("hold_timeout_s"))
         self._platforms: dict[int, AxisState] = {}  # shelf -> its platform's latest state
         self._kept_by: int | None = None  # a shelf past its hold whose platform is not seen in
         self._motion = threading.Lock()
@@ -115,11 +116,21 @@ class LiftNode(DeviceNode):
         msg = self._platforms.get(shelf)
         return msg is not None and msg.homed and not msg.moving and msg.limit_active and msg.position_mm < 50.0
 
+    def _may_leave(self, holder: int) -> bool:
+        """A shelf past its hold is left only once its platform is seen in, by a shelf node still
+        on the graph: the last word of a node that has gone (killed, or hung up on its port) may
+        predate an extend it had just commanded, which its controller finishes on its own."""
+        return self._platform_in(holder) and (not self.param("check_platforms") or self._shelf_alive(holder))
+
+    def _shelf_alive(self, shelf: int) -> bool:
+        return self.count_publishers(self._shelf_topics[shelf]) > 0
+
     def _platform_seen(self, shelf: int) -> str:
         last = self._platforms.get(shelf)
         return f"{self._shelf_topics[shelf]}: " + ("nothing heard" if last is None else (
             f"last seen at {last.position_mm:.1f} mm, {'moving' if last.moving else 'at rest'}"
-            f"{'' if last.homed else ', position not known'}"))
+            f"{'' if last.homed else ', position not known'}"
+            f"{'' if self._shelf_alive(shelf) else ', by a shelf node since gone from the graph'}"))
 
     def _wait_platforms_in(self):
         """Before homing: a lift that restarted does not know whether a shelf held it with its
@@ -160,7 +171,7 @@ class LiftNode(DeviceNode):
             self._kept_by = holder
         self.raise_fault("kept", errors.TIMEOUT, (
             f"shelf {holder} has kept the lift over {self.param('hold_timeout_s'):.0f} s without releasing "
-            f"it, and its platform is not seen retracted ({self._platform_seen(holder)}): the lift "
+            f"it, and its platform is not known to be retracted ({self._platform_seen(holder)}): the lift "
             f"stays, so as not to drive the bowl into it. Retract the platform (restart or home shelf "
             f"{holder}), or, once it is clear, free the lift: ros2 service call {self.get_namespace()}"
             f"/release_bowl dispense_msgs/srv/ReleaseBowl \"{{shelf: {holder}}}\""))

@@ -2,7 +2,9 @@
 - it homes only once every shelf's platform is seen in (before, a restarted lift homed at once
   and served the next shelf while the shelf that had held it still had its platform out);
 - a shelf that keeps it past its hold is left only once that shelf's platform is seen in
-  (before, it drove on after hold_timeout_s whatever the platform did).
+  (before, it drove on after hold_timeout_s whatever the platform did), by a shelf node still
+  on the graph (before, the last word of a shelf node that had died was taken as the platform's
+  state, though the node may have commanded an extend after it).
 One lift node, and stand-in shelves publishing /shelf_N/platform, in this process, on a simulated
 controller in process, on a domain of their own."""
 import threading
@@ -88,6 +90,39 @@ def test_the_lift_stays_at_a_shelf_whose_platform_is_not_seen_in():
         assert not second.is_alive() and results[0].error_code == errors.OK, results
         assert lift.schedule.held_by == 2
         assert lift.state != DeviceStatus.FAULT and lift.last_error == ""
+        lift.trigger_deactivate()
+
+
+def test_the_lift_stays_at_a_shelf_whose_node_has_gone_though_its_last_word_was_in():
+    shelves = {}
+
+    def all_in(peer):
+        shelves["s"] = Shelves(peer)
+        shelves["peer"] = peer
+        for n in (1, 2):
+            shelves["s"].axis[n].publish(platform(0.0))
+
+    with active_lift(all_in, check_platforms=True, hold_timeout_s=HOLD_S) as (lift, _):
+        s, peer = shelves["s"], shelves["peer"]
+        assert lift._bring(bowl_request(1), threading.Event()).error_code == errors.OK
+        s.report(1, platform(0.0), lift)  # at rest, in: then its node dies before it says more
+        peer.destroy_publisher(s.axis[1])
+        deadline = time.monotonic() + 10.0
+        while lift.count_publishers("/shelf_1/platform") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        results = []
+        second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
+                                  daemon=True)
+        second.start()
+        time.sleep(3 * HOLD_S)
+        assert second.is_alive() and lift.schedule.held_by == 1
+        assert lift.state == DeviceStatus.FAULT and "gone from the graph" in lift.last_error, lift.last_error
+
+        s.axis[1] = peer.create_publisher(AxisState, "/shelf_1/platform", LATCHED)  # restarted, homed
+        s.report(1, platform(0.0), lift)
+        second.join(30.0)
+        assert not second.is_alive() and results[0].error_code == errors.OK, results
+        assert lift.schedule.held_by == 2 and lift.state != DeviceStatus.FAULT
         lift.trigger_deactivate()
 
 
