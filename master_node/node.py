@@ -50,11 +50,22 @@ SERVER_GONE_S = 1.0
 
 
 def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog, queues,
-                  accepted: int, rejected: int) -> diagnostics.Status:
+                  accepted: int, rejected: int, absent: frozenset = frozenset()) -> diagnostics.Status:
     """The master's diagnostic status: WARN while authentication is off, with its order book
-    (backlog) per device queue and the prescriptions accepted and rejected since it started."""
+    (backlog) per device queue and the prescriptions accepted and rejected since it started.
+    `absent` are the queues whose device's action server is not on the graph: ERROR while one of
+    them has a dose in flight (a device that died mid-dose; its prescription waits for it), WARN
+    while doses for one of them wait."""
     in_progress = f"{backlog.in_progress} prescription(s) in progress"
-    if require_signatures:
+    stuck = sorted(q for q in backlog.in_flight if q in absent)
+    unserved = sorted(q for q in absent if backlog.waiting.get(q))
+    if stuck:
+        level, message = diagnostics.ERROR, (
+            f"a dose in flight on {', '.join(stuck)}, whose device is not on the graph: its outcome is "
+            "recorded once the device is back (restart it)")
+    elif unserved:
+        level, message = diagnostics.WARN, f"doses wait for {', '.join(unserved)}, whose device is not on the graph"
+    elif require_signatures:
         level, message = diagnostics.OK, f"authentication on; {in_progress}"
     else:
         level, message = diagnostics.WARN, ("authentication off: unsigned prescriptions are accepted "
@@ -70,6 +81,8 @@ def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog,
         value = f"{backlog.waiting.get(queue, 0)} waiting, {int(queue in backlog.in_flight)} in flight"
         if queue in backlog.out_of_service:
             value += f"; out of service: {backlog.out_of_service[queue]}"
+        if queue in absent:
+            value += "; its device is not on the graph"
         values[f"queue {queue}"] = value
     values["offline cells"] = ", ".join(backlog.offline_cells) or "none"
     values["bowls and packets to take away"] = ", ".join(f"{cell}: {pid}" for cell, pid in sorted(backlog.bowls_waiting.items())) \
@@ -394,8 +407,9 @@ class MasterNode(Node):
         self._inventory_pub.publish(msg)
 
     def _diagnostic_status(self) -> diagnostics.Status:
+        absent = frozenset(q for q, client in self._device_clients.items() if not client.server_is_ready())
         return master_status(self._signatures_required, self._trusted_keys, self.dispatcher.backlog(),
-                             self._device_clients, self._accepted, self._rejected)
+                             self._device_clients, self._accepted, self._rejected, absent)
 
     def _stock_low(self, container: str, grams: float):
         self.get_logger().warning(f"stock low in {container}: {grams:.1f} g left; refill it")

@@ -47,6 +47,21 @@ def test_the_master_is_ok_with_authentication_on_and_shows_its_queues():
     assert master_status(True, "k", IDLE, QUEUES, 0, 0).values["offline cells"] == "none"
 
 
+def test_the_master_names_a_device_gone_from_the_graph_with_a_dose_in_flight_or_doses_waiting():
+    backlog = Backlog(in_progress=1, waiting={"shelf_1": 2, "shelf_2": 1}, in_flight={"shelf_1"},
+                      out_of_service={}, offline_cells=[])
+    status = master_status(True, "k", backlog, QUEUES, 1, 0, absent=frozenset({"shelf_1"}))
+    assert status.level == diagnostics.ERROR
+    assert status.message.startswith("a dose in flight on shelf_1, whose device is not on the graph")
+    assert status.values["queue shelf_1"] == "2 waiting, 1 in flight; its device is not on the graph"
+    assert status.values["queue shelf_2"] == "1 waiting, 0 in flight"
+    backlog.in_flight = set()
+    status = master_status(True, "k", backlog, QUEUES, 1, 0, absent=frozenset({"shelf_1", "claw_cell"}))
+    assert status.level == diagnostics.WARN
+    assert status.message == "doses wait for shelf_1, whose device is not on the graph"  # claw_cell has none
+    assert status.values["queue claw_cell"] == "0 waiting, 0 in flight; its device is not on the graph"
+
+
 @pytest.fixture
 def dispatcher(tmp_path):
     formulary = Formulary(str(tmp_path / "formulary.sqlite"))
