@@ -118,7 +118,7 @@ class LiftNode(DeviceNode):
 
     def _may_leave(self, holder: int) -> bool:
         """A shelf past its hold is left only once its platform is seen in, by a shelf node still
-        on the graph: the last word of a node that has gone (killed, or hung up on its port) may
+        on the graph: the last word of a node that has gone (killed, crashed) may
         predate an extend it had just commanded, which its controller finishes on its own."""
         return self._platform_in(holder) and (not self.param("check_platforms") or self._shelf_alive(holder))
 
