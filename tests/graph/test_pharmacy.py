@@ -3,12 +3,14 @@ process: prescriptions spread over the cells, and a cell taken offline mid-run (
 offline_cells parameter, as `ros2 param set /master offline_cells powder_2` does) finishes the
 prescription it began while its waiting one moves to the other cell; ground truth agrees."""
 import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 
 from bench import perf_cells
 from dispense_msgs.msg import PrescriptionStatus
 from dispense_tools.launcher import Launcher, cell_with_client
 from tests.graph.cell_client import CellClient, print_log_tails
-from tests.ros_graph import fresh_domain_id, set_string_parameter, wait_until
+from tests.ros_graph import fresh_domain_id, wait_until
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -48,13 +50,20 @@ def test_two_cells_share_the_work_and_an_offline_cell_hands_its_waiting_work_ove
                         extra_params={"master": {"require_signatures": False}})
     try:
         with cell_with_client(launcher, CellClient, domain_id=fresh_domain_id()) as client:
+            # Found before the orders go out: discovering the service once they are answered can
+            # take long enough under load for ids[3] to start on the second cell meanwhile.
+            set_parameters = client.create_client(SetParameters, "/master/set_parameters")
+            assert set_parameters.wait_for_service(timeout_sec=30.0)
             for order in orders:
                 client.submit(order)
             ids = [o["id"] for o in orders]
             assert wait_until(lambda: all(client.statuses.get(p) for p in ids), 60), "not all answered"
             accepted = {p: client.statuses[p][0] for p in ids}
             assert [accepted[p].cell for p in ids] == [kind, second, kind, second]
-            assert set_string_parameter(client, "/master", "offline_cells", second)
+            offline = Parameter(name="offline_cells", value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value=second))
+            taken = set_parameters.call_async(SetParameters.Request(parameters=[offline]))
+            assert wait_until(taken.done, 10.0) and taken.result().results[0].successful
 
             finals = {p: client.final(p, 180) for p in ids}
             assert all(f is not None and f.state == PrescriptionStatus.DONE for f in finals.values()), finals

@@ -3,8 +3,6 @@ it is deactivated (they were left running, blind to the stop, and one then held 
 good), and a goal that arrives while a node is stopping; a node shut down from active serves no
 more. One lift node and a client node in this process, on a simulated controller in process,
 on a domain of their own."""
-import time
-
 import pytest
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
@@ -41,7 +39,8 @@ def test_deactivating_the_lift_answers_its_queued_bowl_requests_and_frees_it(gra
     waiting = send(action, 2, "d2")
     assert waiting.accepted
     answer = waiting.get_result_async()
-    time.sleep(0.5)
+    # Deactivated once the request waits in line, not after a fixed sleep: under load it may not yet.
+    assert wait_until(lambda: lift.schedule.queue_length() == 1, 10.0), "the request never joined the queue"
     assert lift.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
     assert wait_until(answer.done, 10.0), "the queued request was left unanswered"
     assert answer.result().status == GoalStatus.STATUS_ABORTED

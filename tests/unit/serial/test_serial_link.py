@@ -1,4 +1,5 @@
 """The serial backend against the pty host, with transport faults injected on the way."""
+import os
 import threading
 import time
 
@@ -8,6 +9,7 @@ from dispense_common import errors, protocol
 from dispense_common.device import SerialBackend
 from dispense_common.errors import DeviceError
 from sim_hardware.pty_host import PtyHost
+from tests.ros_graph import wait_until
 from tests.unit.serial.fake_firmware import FakeFirmware
 
 pytestmark = pytest.mark.timeout(30)
@@ -132,14 +134,23 @@ def test_corrupted_completion_is_recovered_with_result(cell):
     assert executed(host, firmware, "FILL") == 1
 
 
+def on_first_reading(reading: threading.Event):
+    """on_event for FILL: sets `reading` at the first weight reading, so a fault is injected
+    while the fill runs, not after a fixed sleep (under load the host loses pace)."""
+    return lambda event: event.name == "W" and reading.set()
+
+
 def test_disconnect_mid_command_gives_outcome_exactly_once(cell):
     host, backend, firmware = cell
-    thread, outcome = run_in_thread(backend.run, "FILL", grams=2.0, dose="d1")
-    time.sleep(0.1)
-    host.disconnect("fake", down_s=0.2)
+    reading = threading.Event()
+    thread, outcome = run_in_thread(backend.run, "FILL", grams=2.0, dose="d1", on_event=on_first_reading(reading))
+    assert reading.wait(10)
+    host.disconnect("fake", down_s=0.2)  # the fill (0.45 s wall) goes on meanwhile
     thread.join(timeout=10)
     assert "value" in outcome, outcome
-    assert backend.link.stats["disconnects"] == 1 and backend.link.stats["reconnects"] == 1
+    # The reader counts a reconnect just after the port is back, which the outcome may beat.
+    assert wait_until(lambda: backend.link.stats["reconnects"] == 1, 5.0)
+    assert backend.link.stats["disconnects"] == 1
     assert executed(host, firmware, "FILL") == 1
     [delivery] = host.call(firmware.truth)
     assert float(outcome["value"]["grams"]) == pytest.approx(delivery["true_g"], abs=0.005)
@@ -147,14 +158,18 @@ def test_disconnect_mid_command_gives_outcome_exactly_once(cell):
 
 def test_completion_during_disconnect_is_fetched_after_reconnect(cell):
     host, backend, firmware = cell
-    thread, outcome = run_in_thread(backend.run, "FILL", grams=0.5, dose="d1")
-    time.sleep(0.03)
-    host.disconnect("fake", down_s=0.4)  # the fill (0.11 s wall) finishes while unplugged
+    reading = threading.Event()
+    thread, outcome = run_in_thread(backend.run, "FILL", grams=0.5, dose="d1", on_event=on_first_reading(reading))
+    assert reading.wait(10)
+    host.disconnect("fake", down_s=1.0)
+    delivered = []  # the fill (0.11 s wall) ends while the port is down, so its DONE is lost
+    assert wait_until(lambda: delivered.extend(host.call(firmware.truth)) or delivered, 10.0)
+    assert not os.path.exists(host.ports["fake"]), "the fill ended only after the port was back"
     thread.join(timeout=10)
     assert "value" in outcome, outcome
     assert backend.link.stats["result_queries"] >= 1
     assert executed(host, firmware, "FILL") == 1
-    assert len(host.call(firmware.truth)) == 1
+    assert len(delivered) == 1 and host.call(firmware.truth) == []
 
 
 def test_port_gone_too_long_is_disconnected_error(cell):
@@ -169,7 +184,10 @@ def test_port_gone_too_long_is_disconnected_error(cell):
 
 def test_garbage_between_frames_is_skipped(cell):
     host, backend, _ = cell
-    thread, outcome = run_in_thread(backend.run, "FILL", grams=1.0, dose="d1")
+    reading = threading.Event()
+    # 3 g: 0.68 s wall, so the noise comes while the fill's frames still flow
+    thread, outcome = run_in_thread(backend.run, "FILL", grams=3.0, dose="d1", on_event=on_first_reading(reading))
+    assert reading.wait(10)
     for noise in (b"\x00\xff\xfe", b"boot v0.1\r\n", b"$$$ 12 ACK\n"):
         time.sleep(0.03)
         host.send_raw("fake", noise)
@@ -232,6 +250,7 @@ def test_timeout_stops_the_controller(cell):
 
 def test_added_latency_below_ack_timeout_needs_no_retransmit(cell):
     host, backend, _ = cell
+    backend.link.ack_timeout_s = 0.5  # well above the latency, which a loaded machine adds to
     host.set_latency("fake", 0.1)
     start = time.monotonic()
     backend.request("ECHO", a="1")

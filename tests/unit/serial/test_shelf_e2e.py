@@ -2,7 +2,6 @@
 process."""
 import dataclasses
 import threading
-import time
 
 import pytest
 
@@ -12,6 +11,7 @@ from dispense_common.errors import DeviceError
 from shelf_weigher_node.driver import DoseResult, ShelfWeigherDriver, weight_sample
 from sim_hardware.pty_host import PtyHost
 from sim_hardware.shelf_firmware import ShelfFirmware
+from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -100,32 +100,41 @@ def test_disconnect_mid_dose_delivers_exactly_once_over_pty():
     with PtyHost({"shelf": firmware}, rate=20.0) as host:
         with ShelfWeigherDriver(SerialBackend(host.ports["shelf"], reconnect_timeout_s=3.0)) as shelf:
             at_gallipot(shelf)
-            outcome = {}
-            thread = threading.Thread(target=lambda: outcome.setdefault("dose", shelf.dose(3.0, "coarse_fine", "rx4")))
+            outcome, dosing = {}, threading.Event()
+            # Unplugged from the dose's first reading, not after a fixed sleep: under load the host loses pace.
+            thread = threading.Thread(target=lambda: outcome.setdefault("dose", shelf.dose(
+                3.0, "coarse_fine", "rx4", on_event=lambda e: e.name == "W" and dosing.set())))
             thread.start()
-            time.sleep(0.1)
-            host.disconnect("shelf", down_s=0.2)
+            assert dosing.wait(10)
+            host.disconnect("shelf", down_s=0.2)  # the dose (0.87 s wall) goes on meanwhile
             thread.join(timeout=20)
-            assert shelf.backend.link.stats["reconnects"] == 1
+            # The reader counts a reconnect just after the port is back, which the outcome may beat.
+            assert wait_until(lambda: shelf.backend.link.stats["reconnects"] == 1, 5.0)
         [delivery] = host.call(firmware.truth)
     assert delivery["dose"] == "rx4" and outcome["dose"].extra["dose"] == "rx4"
 
 
 def test_estop_during_dose_over_pty():
     firmware = shelf_firmware()
-    with PtyHost({"shelf": firmware}, rate=40.0) as host:  # a 5 g dose lasts ~0.5 s of wall time
+    with PtyHost({"shelf": firmware}, rate=10.0) as host:  # a 5 g dose lasts ~2.5 s of wall time
         with ShelfWeigherDriver(SerialBackend(host.ports["shelf"])) as shelf:
             at_gallipot(shelf)
-            outcome = {}
+            outcome, poured = {}, threading.Event()
+
+            def on_event(event):
+                if event.name == "W" and weight_sample(event).grams >= 0.5:
+                    poured.set()
 
             def dose():
                 try:
-                    shelf.dose(5.0, "constant", "rx5")
+                    shelf.dose(5.0, "constant", "rx5", on_event=on_event)
                 except DeviceError as exc:
                     outcome["error"] = exc
             thread = threading.Thread(target=dose)
             thread.start()
-            time.sleep(0.15)
+            # Stopped once powder has fallen (0.3 s wall in), not after a fixed sleep: under load
+            # the host loses pace, and an ESTOP before the first grams left nothing to stop.
+            assert poured.wait(20)
             shelf.estop()
             thread.join(timeout=10)
             assert outcome["error"].code == errors.ESTOP
