@@ -5,6 +5,7 @@ next start, not sent to devices that are stopping (which refused them, and each 
 failed). Every node its own process, on simulated hardware: a shelf stopped while it
 discharges, a claw cell while herbs lie on its pan; and a shelf that died mid-dose, whose
 answer the stopping master does not wait for."""
+import contextlib
 import os
 import signal
 import threading
@@ -38,9 +39,11 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path, case):
-    cell_file, order, action, server, now, left = CASES[case]
+@contextlib.contextmanager
+def cell_mid_dose(tmp_path, case: str):
+    """The cell of CASES[case], once its device's feedback says the dose is where the case stops
+    it: yields the launcher."""
+    cell_file, order, action, server, now, _ = CASES[case]
     reached, seen = threading.Event(), []
     # Paced at 2 sim s per wall s: the stopped granule dose is 1.5 g, a few sim s of discharge,
     # and the stop must land before it ends even on a loaded machine.
@@ -50,15 +53,25 @@ def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         cell.submit(order)
         assert reached.wait(180.0), f"the dose never got that far: {seen}"
-        launcher.stop()
+        yield launcher
 
+
+def ledger_of(tmp_path, prescription_id: str):
+    """(records, doses dispatched without a record, doses still planned) of the prescription."""
     ledger = Ledger(str(tmp_path / "state" / "ledger.sqlite"))
     try:
-        records = ledger.records(order["id"])
-        unresolved = ledger.unresolved(order["id"])
-        planned = ledger.pending(order["id"])
+        return ledger.records(prescription_id), ledger.unresolved(prescription_id), ledger.pending(prescription_id)
     finally:
         ledger.close()
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_cell_stopped_mid_dose_records_the_dose_with_what_it_weighed(tmp_path, case):
+    order, left = CASES[case][1], CASES[case][5]
+    with cell_mid_dose(tmp_path, case) as launcher:
+        launcher.stop()
+
+    records, unresolved, planned = ledger_of(tmp_path, order["id"])
     assert len(records) == 1 and not unresolved, (records, unresolved)
     assert len(planned) == len(order["items"]) - 1, planned
     record = records[0]
@@ -69,14 +82,8 @@ def test_a_cell_stopped_after_a_shelf_died_mid_dose_does_not_wait_for_its_answer
     """The master waited its whole stop_timeout_s (70 s) for the answer of a shelf whose process
     had been killed; it now stops once the graph has noticed the shelf gone (DDS's lease, about
     20 s), and the dose stays dispatched for the next start to ask the shelf about."""
-    cell_file, order, action, server, now, _ = CASES["shelf discharging"]
-    reached = threading.Event()
-    with running_cell(tmp_path, cell_file, rate=2.0) as (launcher, cell):
-        cell.create_subscription(action.Impl.FeedbackMessage, f"{server}/_action/feedback",
-                                 lambda msg: reached.set() if now(msg.feedback) else None,
-                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        cell.submit(order)
-        assert reached.wait(180.0), "the dose never got that far"
+    order = CASES["shelf discharging"][1]
+    with cell_mid_dose(tmp_path, "shelf discharging") as launcher:
         shelf = dict(launcher.procs)["shelf_1/shelf_weigher"]
         os.killpg(shelf.pid, signal.SIGKILL)
         shelf.wait(timeout=10.0)
@@ -87,10 +94,6 @@ def test_a_cell_stopped_after_a_shelf_died_mid_dose_does_not_wait_for_its_answer
     master_log = (tmp_path / "logs" / "master.log").read_text()
     assert stop_s < 45.0, (stop_s, master_log[-2000:])
     assert "its device has left the graph" in master_log, master_log[-2000:]
-    ledger = Ledger(str(tmp_path / "state" / "ledger.sqlite"))
-    try:
-        assert not ledger.records(order["id"])
-        assert len(ledger.unresolved(order["id"])) == 1
-        assert len(ledger.pending(order["id"])) == len(order["items"]) - 1
-    finally:
-        ledger.close()
+    records, unresolved, planned = ledger_of(tmp_path, order["id"])
+    assert not records and len(unresolved) == 1, (records, unresolved)
+    assert len(planned) == len(order["items"]) - 1, planned
