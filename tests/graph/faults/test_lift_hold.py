@@ -51,6 +51,15 @@ class Shelves:
                 return
 
 
+def shelf_2_asks(lift):
+    """Shelf 2 asks for the bowl, on a thread of its own: (the thread, where its answer goes)."""
+    results = []
+    second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
+                              daemon=True)
+    second.start()
+    return second, results
+
+
 def test_the_lift_stays_at_a_shelf_whose_platform_is_not_seen_in():
     shelves = {}
 
@@ -69,10 +78,7 @@ def test_the_lift_stays_at_a_shelf_whose_platform_is_not_seen_in():
         s = shelves["s"]
         assert lift._bring(bowl_request(1), threading.Event()).error_code == errors.OK
         s.report(1, platform(100.0), lift)  # out over the bowl, before anyone waits
-        results = []
-        second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
-                                  daemon=True)
-        second.start()
+        second, results = shelf_2_asks(lift)
 
         # Out over the bowl, then on its way back in, then in but lost its position: it stays.
         for msg in (platform(100.0), platform(40.0, moving=True), platform(0.0, homed=False)):
@@ -110,10 +116,7 @@ def test_the_lift_stays_at_a_shelf_whose_node_has_gone_though_its_last_word_was_
         deadline = time.monotonic() + 10.0
         while lift.count_publishers("/shelf_1/platform") and time.monotonic() < deadline:
             time.sleep(0.05)
-        results = []
-        second = threading.Thread(target=lambda: results.append(lift._bring(bowl_request(2), threading.Event())),
-                                  daemon=True)
-        second.start()
+        second, results = shelf_2_asks(lift)
         time.sleep(3 * HOLD_S)
         assert second.is_alive() and lift.schedule.held_by == 1
         assert lift.state == DeviceStatus.FAULT and "gone from the graph" in lift.last_error, lift.last_error
