@@ -14,7 +14,9 @@ Nothing is published while the master (`master`) does not subscribe: a file wait
 and a POST gets 503, since /prescriptions keeps nothing for a late subscriber.
 
 The mapping is master_node.fhir's. Medicines, amounts and stock are checked by the master, as
-for every prescription; a 202 means "handed to the master", whose verdict is on
+for every prescription. The one check made here is one the master cannot make: a medication
+whose formulary code, text and displays name different medicines (by the names in the
+formulary's data files, `data_dir`) is refused, since the master would see only the code; a 202 means "handed to the master", whose verdict is on
 /prescription_status. With `signing_key` set, the intake signs what it publishes as `signer`:
 the folder's permissions and the loopback-only socket are the boundary it vouches for.
 
@@ -29,6 +31,7 @@ import pathlib
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
@@ -40,22 +43,34 @@ from rclpy.utilities import remove_ros_args
 from dispense_common import signing
 from dispense_msgs.msg import Prescription, PrescriptionItem
 from master_node import fhir
+from master_node.formulary import DATA_DIR, Formulary
 
 INTAKE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 MAX_BODY_BYTES = 1 << 20  # assumption: a 40-item prescription Bundle is a few tens of kB
 ENDPOINTS = {"/MedicationRequest": "MedicationRequest", "/Bundle": "Bundle"}
 
 
-def convert(body: bytes, expected: str | None = None) -> dict:
-    """The Prescription mapping of a request body; raises fhir.InvalidResource. `expected`
-    is the resource type an endpoint takes."""
+def medicine_codes(data_dir: pathlib.Path = DATA_DIR) -> Callable[[str], str | None]:
+    """Name -> medicine code by the formulary's data files. Only the names are read: the
+    database is an empty one in memory, not the master's stock."""
+    formulary = Formulary(":memory:", data_dir=pathlib.Path(data_dir))
+
+    def code(name: str) -> str | None:
+        medicine = formulary.lookup(name)
+        return medicine.code if medicine else None
+    return code
+
+
+def convert(body: bytes, lookup: Callable[[str], str | None], expected: str | None = None) -> dict:
+    """The Prescription mapping of a request body; raises fhir.InvalidResource. `lookup` is
+    `medicine_codes()`'s; `expected` is the resource type an endpoint takes."""
     resource = fhir.parse(body)
     kind = resource.get("resourceType") if isinstance(resource, dict) else None
     if expected is not None and kind != expected:
         raise fhir.InvalidResource(fhir.operation_outcome([fhir.issue(
             "invalid", f"this endpoint takes a {expected}, not {kind!r}",
             kind if isinstance(kind, str) else None)]), structural=True)
-    return fhir.to_prescription(resource)
+    return fhir.to_prescription(resource, lookup)
 
 
 def to_message(rx: dict) -> Prescription:
@@ -108,6 +123,9 @@ class HisIntake(Node):
         self._declare("signer", "his_intake", "signer id of signing_key")
         self._declare("master", "/master", "full name of the master node: a prescription is published "
                       "only while it subscribes")
+        self._declare("data_dir", str(DATA_DIR), "formulary data whose medicine names a request's "
+                      "codes and texts must agree on (the master's data_dir)")
+        self.lookup = medicine_codes(self._param("data_dir"))
 
         self._key = None
         if self._param("signing_key"):
@@ -178,7 +196,7 @@ class HisIntake(Node):
             if len(body) > MAX_BODY_BYTES:
                 raise fhir.InvalidResource(fhir.operation_outcome([fhir.issue(
                     "too-costly", f"the file exceeds {MAX_BODY_BYTES} bytes", None)]), True)
-            rx = convert(body)
+            rx = convert(body, self.lookup)
         except fhir.InvalidResource as e:
             folder, outcome = "rejected", e.outcome
             self.get_logger().warning(f"{path.name} rejected: {e}")
@@ -226,7 +244,7 @@ def _handler(node: HisIntake):
             if length > MAX_BODY_BYTES:
                 return self._outcome(413, "too-costly", f"the body exceeds {MAX_BODY_BYTES} bytes")
             try:
-                rx = convert(self.rfile.read(length), expected)
+                rx = convert(self.rfile.read(length), node.lookup, expected)
             except fhir.InvalidResource as e:
                 node.get_logger().warning(f"POST {self.path} rejected: {e}")
                 return self._reply(400 if e.structural else 422, e.outcome)
@@ -258,12 +276,12 @@ def _handler(node: HisIntake):
     return Handler
 
 
-def check(paths: list[str]) -> int:
+def check(paths: list[str], data_dir: pathlib.Path = DATA_DIR) -> int:
     """Prints each file's mapping or OperationOutcome; 1 if any is refused."""
-    refused = 0
+    refused, lookup = 0, medicine_codes(data_dir)
     for path in paths:
         try:
-            document = convert(pathlib.Path(path).read_bytes())
+            document = convert(pathlib.Path(path).read_bytes(), lookup)
         except OSError as e:
             document, refused = {"error": f"{path}: {e.strerror}"}, refused + 1
         except fhir.InvalidResource as e:
@@ -278,9 +296,11 @@ def main(argv: list[str] | None = None) -> int:
                                      description="FHIR MedicationRequest intake for the cell.")
     parser.add_argument("--check", nargs="+", metavar="FILE",
                         help="print the mapping of FHIR files without ROS, then exit")
+    parser.add_argument("--data-dir", default=str(DATA_DIR), type=pathlib.Path,
+                        help="formulary data whose medicine names --check uses (default: the shipped)")
     args = parser.parse_args(remove_ros_args(argv)[1:])
     if args.check:
-        return check(args.check)
+        return check(args.check, args.data_dir)
     rclpy.init(args=argv)
     node = None
     try:

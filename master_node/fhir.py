@@ -36,7 +36,8 @@ doNotPerform true; any modifierExtension (FHIR R4 Extensibility: a modifier the 
 not understand forbids processing the resource);
 an element R4 does not define, in the request and in the elements read from it (usually a
 misspelling that would otherwise be ignored); codings that name different medicines of the
-formulary;
+formulary, and (given the formulary's names) a code, text or display naming another of its
+medicines than the rest do;
 medicationReference; a dose range or a dose with a comparator; more than one dosage instruction
 or dose per medicine; a Bundle whose entries disagree on the prescription's header.
 
@@ -46,7 +47,7 @@ read here are checked where they are read, each issue with its own FHIRPath.
 """
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, NoReturn
 
 FORMULARY_SYSTEM = "urn:tcm-dispensing-cell:formulary"
@@ -170,10 +171,12 @@ def _tree_problem(value: Any) -> str:
 
 
 class _Reader:
-    """Walks the JSON collecting issues, so one reply names every problem it can."""
+    """Walks the JSON collecting issues, so one reply names every problem it can. `lookup`, when
+    given, is the formulary's name -> medicine code (None for a name it does not know)."""
 
-    def __init__(self):
+    def __init__(self, lookup: Callable[[str], str | None] | None = None):
         self.issues: list[dict] = []
+        self.lookup = lookup
 
     def add(self, code: str, diagnostics: str, expression: str) -> None:
         found = issue(code, diagnostics, expression)
@@ -413,6 +416,8 @@ def _medicine(r: _Reader, concept: Any, path: str) -> str:
         # The codings of one concept must mean one thing: which was meant is not ours to choose.
         r.add("value", "the codings name different medicines of the formulary: "
               + ", ".join(dict.fromkeys(_short(c) for c in ours)), f"{path}.coding")
+    elif r.lookup is not None:
+        _names_agree(r, ours, concept.get("text"), codings, path)
     candidates = [*ours, concept.get("text"), *(c.get("display") for c in codings),
                   *(c.get("code") for c in codings)]
     name = next((c for c in candidates if isinstance(c, str) and c.strip()), "")
@@ -420,6 +425,23 @@ def _medicine(r: _Reader, concept: Any, path: str) -> str:
         r.add("required", "the medication names no medicine (text, coding.display or "
               "coding.code)", path)
     return name
+
+
+def _names_agree(r: _Reader, ours: list, text: Any, codings: list[dict], path: str) -> None:
+    """A code of the formulary beside a text or display that names another of its medicines is
+    a wrong drug in the making: the HIS showed the prescriber one medicine and sends the cell
+    another. Which was meant is not the cell's to choose. A name the formulary does not know
+    (a free text such as "Dang Gui, wine-fried") contradicts nothing."""
+    named: dict[str, str] = {}  # medicine code -> the first element that names it
+    written = [*((f"code {_short(c)}", c) for c in ours), (f"text {_short(text)}", text),
+               *((f"display {_short(c.get('display'))}", c.get("display")) for c in codings)]
+    for where, name in written:
+        code = r.lookup(name) if isinstance(name, str) and name.strip() else None
+        if code is not None:
+            named.setdefault(code, where)
+    if len(named) > 1:
+        r.add("value", "the medication names different medicines of the formulary: "
+              + "; ".join(f"its {where} means {code}" for code, where in named.items()), path)
 
 
 def _dose(r: _Reader, rate: dict, path: str) -> tuple[float | None, str]:
@@ -470,15 +492,16 @@ def _request(r: _Reader, res: Any, path: str) -> tuple[dict, dict] | None:
     return _header(r, res, path), _item(r, res, path)
 
 
-def to_prescription(resource: Any) -> dict:
+def to_prescription(resource: Any, lookup: Callable[[str], str | None] | None = None) -> dict:
     """The Prescription mapping of a MedicationRequest or a Bundle of them; raises
-    InvalidResource."""
+    InvalidResource. With `lookup` (a name -> formulary code, None when unknown), a medication
+    whose code, text and displays name different medicines of the formulary is refused."""
     kind = resource.get("resourceType") if isinstance(resource, dict) else None
     if kind not in ("MedicationRequest", "Bundle"):
         _fail("invalid", f"expected a MedicationRequest or a Bundle of them, not "
               f"{_short(kind) if kind is not None else _json_type(resource)}",
               kind[:40] if isinstance(kind, str) else None, structural=True)
-    r = _Reader()
+    r = _Reader(lookup)
     if kind == "MedicationRequest":
         paths, requests = ["MedicationRequest"], [resource]
     else:

@@ -106,6 +106,8 @@ def test_http_post_publishes_and_answers_202(intake):
 
 @pytest.mark.parametrize("path, example, status, code", [
     ("/MedicationRequest", "bad/status_cancelled.json", 422, "value"),
+    # The master would see only the code: the intake checks it against the text by the formulary's names.
+    ("/MedicationRequest", "bad/code_and_text_disagree.json", 422, "value"),
     ("/MedicationRequest", "yi_guan_jian_granules.bundle.json", 400, "invalid"),
     ("/Bundle", "bad/truncated.json", 400, "structure"),
     ("/Patient", "bad/patient_not_medication_request.json", 404, "not-found"),

@@ -9,11 +9,15 @@ from dispense_common.units import QIAN_G
 from master_node import fhir
 from master_node.formulary import Formulary
 from master_node.validation import validate
+from dispense_tools.his_intake import medicine_codes
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[3] / "examples" / "fhir"
 # Herb paper Table 2 (mace per packet); the granule example's grams per dose.
 YI_GUAN_JIAN = [("MAIDONG", 3.0, 0.6), ("BEISHASHEN", 3.0, 0.6), ("GOUQIZI", 4.0, 0.8),
                 ("DANGGUI", 3.0, 0.6), ("SHENGDIHUANG", 7.0, 1.4), ("CHUANLIANZI", 1.5, 0.3)]
+
+
+CODES = medicine_codes()
 
 
 def load(name: str):
@@ -97,6 +101,8 @@ BAD = {  # file: (issue code, FHIRPath, words of the diagnostics), first issue
     "bundle_two_patients.json": ("business-rule", "Bundle.entry[1].resource.subject",
                                  "Patient/example-7"),
     "truncated.json": ("structure", None, "not a JSON resource"),
+    "code_and_text_disagree.json": ("value", "MedicationRequest.medicationCodeableConcept",
+                                    "its code \"HAIZAO\" means HAIZAO; its text \"Gan Cao\" means GANCAO"),
 }
 
 
@@ -108,7 +114,7 @@ def test_every_bad_example_is_checked():
 def test_bad_example_gives_an_operation_outcome_naming_the_problem(name):
     code, expression, words = BAD[name]
     with pytest.raises(fhir.InvalidResource) as e:
-        fhir.to_prescription(fhir.parse((EXAMPLES / "bad" / name).read_bytes()))
+        fhir.to_prescription(fhir.parse((EXAMPLES / "bad" / name).read_bytes()), CODES)
     outcome = e.value.outcome
     assert outcome["resourceType"] == "OperationOutcome"
     first = outcome["issue"][0]
@@ -271,3 +277,29 @@ def test_a_draft_a_misspelt_element_and_codings_of_two_medicines_are_refused():
     resource["medicationCodeableConcept"] = {"coding": [{"system": fhir.FORMULARY_SYSTEM, "code": "GANCAO"},
                                                         {"system": fhir.FORMULARY_SYSTEM, "code": "HAIZAO"}]}
     assert refused(resource) == [("value", "MedicationRequest.medicationCodeableConcept.coding")]
+
+
+def test_a_code_beside_a_text_or_display_of_another_medicine_is_refused_by_the_formularys_names():
+    resource = single()
+    concept = resource["medicationCodeableConcept"] = {
+        "coding": [{"system": fhir.FORMULARY_SYSTEM, "code": "GANCAO", "display": "甘草"}], "text": "Gan Cao"}
+    # Code, pinyin text and Chinese display all mean GANCAO: the code is what the master gets.
+    assert fhir.to_prescription(resource, CODES)["items"][0]["medicine"] == "GANCAO"
+    concept["coding"][0]["display"] = "海藻"  # Hai Zao, which the incompatibility rules keep from Gan Cao
+    with pytest.raises(fhir.InvalidResource) as e:
+        fhir.to_prescription(resource, CODES)
+    assert e.value.outcome["issue"][0]["diagnostics"] == (
+        'the medication names different medicines of the formulary: its code "GANCAO" means GANCAO; '
+        'its display "海藻" means HAIZAO')
+    # The display of another code system counts as much as the text: a person read it.
+    concept["coding"] = [{"system": "https://his.example.org/drug", "code": "77", "display": "Hai Zao"}]
+    with pytest.raises(fhir.InvalidResource) as e:
+        fhir.to_prescription(resource, CODES)
+    assert e.value.outcome["issue"][0]["diagnostics"].endswith(
+        'its text "Gan Cao" means GANCAO; its display "Hai Zao" means HAIZAO')
+    # A name the formulary does not know contradicts nothing; without the names nothing is checked.
+    concept["coding"] = [{"system": fhir.FORMULARY_SYSTEM, "code": "GANCAO"}]
+    concept["text"] = "Gan Cao, honey-fried"
+    assert fhir.to_prescription(resource, CODES)["items"][0]["medicine"] == "GANCAO"
+    concept["text"] = "Hai Zao"
+    assert fhir.to_prescription(resource)["items"][0]["medicine"] == "GANCAO"
