@@ -25,7 +25,7 @@ Mapping (R4 element -> Prescription field):
       FORMULARY_SYSTEM (its code), else text, else the first
       coding display, else the first coding code            -> items[].medicine
     dosageInstruction[0].doseAndRate[0].doseQuantity.value  -> items[].amount (per dose/packet)
-    doseQuantity: code when system is UCUM, else unit,
+    doseQuantity: code when system is UCUM (g, mg or kg), else unit,
       else code (traditional units such as mace, 錢 as written) -> items[].unit
     dosageInstruction[0].text                               -> items[].note
   source is "fhir"; overrides, signer and signature are left empty.
@@ -55,6 +55,9 @@ KIND_SYSTEM = "urn:tcm-dispensing-cell:kind"
 DOSES_EXTENSION = "urn:tcm-dispensing-cell:fhir:doses"
 FORMULA_EXTENSION = "urn:tcm-dispensing-cell:fhir:formula"
 UCUM = "http://unitsofmeasure.org"
+# The UCUM mass codes the cell weighs in. UCUM codes are case-sensitive: "G" is the gauss and
+# "MG" nothing at all, so a code is taken only as written here.
+UCUM_MASS = ("g", "mg", "kg")
 
 ACCEPTED_STATUS = ("active",)
 ACCEPTED_INTENT = ("order",)
@@ -473,7 +476,11 @@ def _dose(r: _Reader, rate: dict, path: str) -> tuple[float | None, str]:
             amount = None
     code = r.text(quantity.get("code"), f"{path}.code")
     unit = r.text(quantity.get("unit"), f"{path}.unit")
-    chosen = code if code and quantity.get("system") == UCUM else (unit or code)
+    ucum = bool(code) and quantity.get("system") == UCUM
+    if ucum and code not in UCUM_MASS:
+        r.add("value", f"{path}.code {_short(code)} is no UCUM mass unit the cell weighs in "
+              f"({', '.join(UCUM_MASS)}; UCUM codes are case-sensitive)", f"{path}.code")
+    chosen = code if ucum else (unit or code)
     if not chosen:
         r.add("required", "the dose has no unit (unit, or a UCUM code such as g)", f"{path}.unit")
     return amount, chosen

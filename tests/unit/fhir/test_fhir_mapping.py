@@ -158,6 +158,8 @@ DOSE = "MedicationRequest.dosageInstruction[0].doseAndRate[0].doseQuantity"
     (lambda r: dose(r).update(value=True), ("value", f"{DOSE}.value")),
     (lambda r: dose(r).update(value=10 ** 400), ("value", f"{DOSE}.value")),
     (lambda r: dose(r).update(comparator="<"), ("value", f"{DOSE}.comparator")),
+    (lambda r: dose(r).update(code="G"), ("value", f"{DOSE}.code")),  # UCUM's gauss, not the gram
+    (lambda r: dose(r).update(code="[lb_av]"), ("value", f"{DOSE}.code")),
     (lambda r: [dose(r).pop(k) for k in ("unit", "code", "system")], ("required", f"{DOSE}.unit")),
     (lambda r: r.update(medicationCodeableConcept={"coding": [{"system": "x"}]}),
      ("required", "MedicationRequest.medicationCodeableConcept")),
