@@ -138,7 +138,8 @@ class Dispatcher:
         self.confirm_bowl_exchange = confirm_bowl_exchange
         self._full_bowls: dict[str, str] = ledger.bowls_waiting() if confirm_bowl_exchange else {}
         self._bowls_begun: set[str] = set()  # prescriptions whose bowl use this master has written
-        self._told_bowl_wait: set[tuple[str, str]] = set()  # (prescription, cell) told it waits for a bowl
+        # prescription -> what it was last told it waits for, or that it is being dispensed (_tell)
+        self._told: dict[str, tuple] = {}
 
     def _after_commit(self, emit: Callable) -> Callable:
         def call(what):
@@ -218,7 +219,7 @@ class Dispatcher:
         if pid and not held:
             self._orders.pop(pid, None)
             self._bowls_begun.discard(pid)
-            self._told_bowl_wait = {told for told in self._told_bowl_wait if told[0] != pid}
+            self._told.pop(pid, None)
             for goals in self._queues.values():
                 for goal in [g for g in goals if g.prescription_id == pid]:
                     goals.remove(goal)
@@ -316,8 +317,13 @@ class Dispatcher:
         after this, as they told it before."""
         if order.done:
             return self._progress(order)
+        return self._as_accepted(order, doses[0]["dose_id"])
+
+    def _as_accepted(self, order: _Order, dose_id: str) -> StatusUpdate:
+        """An order accepted and not yet begun, as it was told: moved to its cell, or accepted
+        with its warnings. `dose_id` is one of its doses."""
         # Ledger.replan keeps each move as a transition from planned to planned, with its note.
-        moves = [t["note"] for t in self.ledger.transitions(doses[0]["dose_id"]) if t["from_state"] == t["to_state"]]
+        moves = [t["note"] for t in self.ledger.transitions(dose_id) if t["from_state"] == t["to_state"]]
         if moves:
             return self._accepted(order, "MOVED", moves[-1])
         return self._accepted(order, reason=self.ledger.prescription(order.prescription_id)["reason"])
@@ -422,20 +428,19 @@ class Dispatcher:
         return StatusUpdate(order.prescription_id, ACCEPTED, code, reason, "", order.done, order.total, order.cell)
 
     # -- devices ------------------------------------------------------------------------
-    def _bowl_holders(self) -> dict[str, str]:
-        """Per cell, the prescription its bowl (packets) is for: the first to come that still
-        owes it a dose. Every queue holds a cell's prescriptions in that same order (a moved one
-        goes to the back of all), so the holder's doses are never stuck behind another
-        prescription's."""
+    def _lines(self) -> dict[str, list[str]]:
+        """Per cell, the prescriptions that still owe it doses in their order of arrival. The
+        first is the one its bowl (packets) is for. Every queue holds a cell's prescriptions in
+        that same order (a moved one goes to the back of all), so the first one's doses are never
+        stuck behind another prescription's."""
         owing: dict[str, str] = {}  # prescription -> cell
         for goal in self._owed():
             owing[goal.prescription_id] = goal.cell
-        holders: dict[str, str] = {}
+        lines: dict[str, list[str]] = {}
         for pid in self._orders:
-            cell = owing.get(pid)
-            if cell is not None and cell not in holders:
-                holders[cell] = pid
-        return holders
+            if pid in owing:
+                lines.setdefault(owing[pid], []).append(pid)
+        return lines
 
     @property
     def dispatching(self) -> bool:
@@ -462,7 +467,11 @@ class Dispatcher:
             if self.ledger.dose_state(goal.dose_id) == "planned":
                 self.ledger.dispatch(goal.dose_id)
             self.on_result(goal, self.unsent_result(goal, self._out_of_service[queue]))
-        holders = self._bowl_holders()
+        lines = self._lines()
+        holders = {cell: line[0] for cell, line in lines.items()}
+        for cell, line in lines.items():
+            for place, pid in enumerate(line[1:], start=1):
+                self._tell_queued(pid, cell, line[0], place)
         for queue, goals in self._queues.items():
             if queue in self._in_flight or not goals:
                 continue
@@ -482,6 +491,7 @@ class Dispatcher:
             if self.confirm_bowl_exchange and goal.prescription_id not in self._bowls_begun:
                 self.ledger.bowl_begun(goal.cell, goal.prescription_id)
                 self._bowls_begun.add(goal.prescription_id)
+            self._tell_dispensing(goal)
             self.send_goal(goal)
 
     def on_result(self, goal: Goal, result: DeviceResult) -> DoseRecord:
@@ -677,12 +687,38 @@ class Dispatcher:
                     f"ones in their place and {confirm}")
         return f"{READY['granules']}: take it off the lift of cell {cell!r}, put a clean one in its place and {confirm}"
 
+    def _tell(self, pid: str, what: tuple, update: StatusUpdate) -> None:
+        """Publish what a prescription waits for, or that its dispensing has begun, once: the
+        pump finds the same state again on every answer."""
+        if self._told.get(pid) != what:
+            self._told[pid] = what
+            self.publish_status(update)
+
+    def _tell_queued(self, pid: str, cell: str, first: str, place: int) -> None:
+        """It waits on the cell behind `place` prescriptions, `first` of them being dispensed:
+        said after what its acceptance said (its warnings, or why it moved), which stays."""
+        if self._told.get(pid) == ("queued", first, place):
+            return  # no ledger reads on every pump
+        what = RECEPTACLE.get(self._cell_kind.get(cell), "bowl")
+        more = f" and {place - 1} more" if place > 1 else ""
+        queued = (f"queued on cell {cell!r} behind {first}{more}: its {what} "
+                  f"{'take' if what == 'packets' else 'takes'} one prescription at a time")
+        dose_id = next(g.dose_id for g in self._queued() if g.prescription_id == pid)
+        told = self._as_accepted(self._orders[pid], dose_id)
+        told.reason = "; ".join(r for r in (told.reason, queued) if r)
+        self._tell(pid, ("queued", first, place), told)
+
+    def _tell_dispensing(self, goal: Goal) -> None:
+        """Its first dose has gone to a device (again, after a restart): IN_PROGRESS from then on,
+        not only from its first dose recorded, since an ACCEPTED that said it waits would stand
+        until then."""
+        order = self._orders[goal.prescription_id]
+        if order.done == 0:
+            self._tell(goal.prescription_id, ("dispensing",), StatusUpdate(
+                goal.prescription_id, IN_PROGRESS, done=0, total=order.total, cell=goal.cell))
+
     def _tell_bowl_wait(self, goal: Goal) -> None:
-        """Once per prescription and cell: it waits for the bowl (packets) of the prescription
-        that `item` names to be taken away."""
-        if (goal.prescription_id, goal.cell) in self._told_bowl_wait:
-            return
-        self._told_bowl_wait.add((goal.prescription_id, goal.cell))
+        """It waits for the bowl (packets) of the prescription that `item` names to be taken away."""
         order = self._orders[goal.prescription_id]
         waiting = self._full_bowls[goal.cell]
         confirm = f"(exchange_bowl {goal.cell} {waiting})"
@@ -692,8 +728,8 @@ class Dispatcher:
         else:
             why = (f"waits for the bowl of {waiting} to be taken off cell {goal.cell!r} and a clean one put "
                    f"on the lift {confirm}")
-        self.publish_status(StatusUpdate(goal.prescription_id, ACCEPTED, WAITING_FOR[goal.kind], why, waiting,
-                                         order.done, order.total, goal.cell))
+        self._tell(goal.prescription_id, ("bowl", waiting), StatusUpdate(
+            goal.prescription_id, ACCEPTED, WAITING_FOR[goal.kind], why, waiting, order.done, order.total, goal.cell))
 
     def _drop_remaining(self, failed: Goal) -> None:
         """A failed dose stops the rest of its item (same medicine, same container): later

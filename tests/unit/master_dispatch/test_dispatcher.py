@@ -159,6 +159,33 @@ def test_granule_prescriptions_take_the_one_bowl_in_turn(stores):
     assert d.bowls_waiting() == {"powder": "RX-G2"}
 
 
+def test_a_queued_prescription_is_told_its_place_and_is_in_progress_once_its_first_dose_is_sent(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    for pid in ("RX-G1", "RX-G2", "RX-G3"):
+        d.submit({**GRANULES, "id": pid, "doses": 1})
+
+    def told(pid):
+        return [s for s in cell.statuses if s.prescription_id == pid][-1]
+    sent = told("RX-G1")
+    assert (sent.state, sent.done, sent.cell) == (IN_PROGRESS, 0, "powder"), "dispensed, yet said accepted"
+    # After its acceptance's warnings (the doses are above the usual), which stay.
+    assert told("RX-G2").reason.endswith("usual 1 g (ChP 2020, 地黄 monograph (生地黄; 鲜地黄 is 12-30 g)); "
+                                         "queued on cell 'powder' behind RX-G1: its bowl takes one prescription at a time")
+    assert "; queued on cell 'powder' behind RX-G1 and 1 more: " in told("RX-G3").reason
+    told_so_far = len(cell.statuses)
+    one = cell.sent.pop(0)
+    d.on_result(one, DeviceResult(errors.OK, measured_g=one.target_g, device=f"/{one.queue}"))
+    assert [s.prescription_id for s in cell.statuses[told_so_far:]] == ["RX-G1"], "places told again unchanged"
+    answer_all(cell, d)
+    assert told("RX-G2").code == "WAITING_FOR_BOWL"
+    assert "; queued on cell 'powder' behind RX-G2: " in told("RX-G3").reason
+    d.exchange_bowl("powder", "RX-G1", "tech-7")
+    # Until its first dose is recorded it would still say it waits for the bowl just exchanged.
+    assert (told("RX-G2").state, told("RX-G2").reason) == (IN_PROGRESS, "")
+
+
 def finish_one(cell, d, prescription):
     d.submit(prescription)
     answer_all(cell, d)

@@ -88,7 +88,8 @@ def test_a_cell_taken_offline_finishes_what_it_began_and_its_other_work_moves(ph
     pharmacy.d.set_cell_online("powder_b", False)
     moved = pharmacy.final("RX-4")
     assert moved.state == ACCEPTED and moved.code == "MOVED" and moved.cell == "powder"
-    assert "powder_b" in moved.reason and "offline" in moved.reason
+    assert moved.reason == ("moved to cell 'powder': cell 'powder_b' was taken offline; queued on cell 'powder' "
+                            "behind RX-1 and 1 more: its bowl takes one prescription at a time")
     planned = pharmacy.ledger.doses("RX-4")
     assert all(not d["container"].startswith("powder_b/") for d in planned)
     assert any("moved to cell 'powder'" in t["note"] for t in pharmacy.ledger.transitions(planned[0]["dose_id"]))
