@@ -348,6 +348,20 @@ class Ledger:
             rows = self._db.execute("SELECT * FROM prescriptions WHERE state = ? ORDER BY rowid", (state,))
         return [_prescription_dict(r) for r in rows]
 
+    def for_patient(self, patient: str, within_s: float) -> list[dict]:
+        """The prescriptions of `patient` stored in the last `within_s` seconds and not rejected,
+        oldest first: id, age_s (seconds since it was stored), and the codes of the medicines
+        its doses are of."""
+        now = self._clock()
+        rows = self._db.execute(
+            "SELECT id, created FROM prescriptions WHERE created >= ? AND state != 'rejected'"
+            " AND json_extract(received, '$.patient') = ? ORDER BY rowid",
+            (now - within_s, patient)).fetchall()
+        return [{"id": pid, "age_s": now - created,
+                 "medicines": {m for (m,) in self._db.execute(
+                     "SELECT DISTINCT medicine FROM doses WHERE prescription_id = ?", (pid,))}}
+                for pid, created in rows]
+
     # --- planned doses -------------------------------------------------------------------
 
     def add_doses(self, prescription_id: str, goals: Iterable[Any]) -> int:

@@ -113,7 +113,7 @@ class Dispatcher:
                  publish_record: Callable, send_goal: Callable, plan_config: PlanConfig = PlanConfig(),
                  authenticate: Callable[[object], StatusUpdate | None] | None = None,
                  on_stock_low: Callable[[str, float], None] | None = None,
-                 confirm_bowl_exchange: bool = True):
+                 confirm_bowl_exchange: bool = True, repeat_window_s: float = 0.0):
         self.formulary = formulary
         self.ledger = ledger
         self._held: list | None = None  # (emit, what) held until the ledger has committed
@@ -136,6 +136,7 @@ class Dispatcher:
         self._cell_kind = {box.cell: box.form for box in formulary.containers()}
         # Off only where something outside the cell takes each bowl (packets) away on its own.
         self.confirm_bowl_exchange = confirm_bowl_exchange
+        self.repeat_window_s = repeat_window_s
         self._full_bowls: dict[str, str] = ledger.bowls_waiting() if confirm_bowl_exchange else {}
         self._bowls_begun: set[str] = set()  # prescriptions whose bowl use this master has written
         # prescription -> what it was last told it waits for, or that it is being dispensed (_tell)
@@ -194,7 +195,7 @@ class Dispatcher:
                 return update
             order_plan = plan(verdict, self.plan_config)
             pid = verdict.prescription.id
-            reason = "; ".join(verdict.warnings)
+            reason = "; ".join(verdict.warnings + self._repeats(verdict))
             # The warnings are kept with it for a restarted master to tell again (resume).
             self.ledger.add_prescription(pid, verdict.prescription.to_dict(), state="accepted", reason=reason)
             self.ledger.add_doses(pid, order_plan.goals)
@@ -205,6 +206,20 @@ class Dispatcher:
             self._queue(goals)
             self._pump()
             return update
+
+    def _repeats(self, verdict) -> list[str]:
+        """Warnings for a prescription whose patient had one of the same medicines accepted
+        within repeat_window_s: a hospital system that sends an order again under a new id
+        would otherwise have it dispensed twice. A repeat may be meant (a refill), so it is
+        said, not refused; the status and the ledger keep the warning."""
+        patient = verdict.prescription.patient
+        if not patient or self.repeat_window_s <= 0:
+            return []
+        medicines = {item.medicine_code for item in verdict.items}
+        return [f"{patient} had {earlier['id']} of the same medicines accepted "
+                f"{_ago(earlier['age_s'])} ago: check it is not one prescription sent twice"
+                for earlier in self.ledger.for_patient(patient, self.repeat_window_s)
+                if earlier["medicines"] == medicines]
 
     def _not_recorded(self, raw, exc: sqlite3.Error) -> StatusUpdate:
         """The ledger rolled the prescription back; forget what memory holds of it too, which
@@ -752,6 +767,11 @@ class Dispatcher:
 
 
 _TIMINGS = ("discharge_time_s", "fine_from_s", "device_time_s", "start", "end")
+
+
+def _ago(seconds: float) -> str:
+    minutes = max(0, round(seconds / 60))
+    return f"{minutes} min" if minutes < 120 else f"{minutes / 60:.1f} h"
 
 
 def _failure(record: DoseRecord) -> tuple[str, str]:

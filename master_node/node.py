@@ -120,6 +120,10 @@ class MasterNode(Node):
                       "a cell's next prescription waits until an operator confirms (exchange_bowl) that the last "
                       "one's bowl was taken off the lift (a herb cell: its packets off the turntable); off only "
                       "where a conveyor takes each bowl and each set of packets away")
+        # Assumption: a day. A hospital system sends an order again within hours; a refill of the same
+        # formula comes once the days its doses last are over.
+        self._declare("repeat_window_h", 24.0, "a patient's prescription of the same medicines as one of theirs "
+                      "accepted within this many hours is accepted with a warning naming it; 0: no check")
 
         state_dir = pathlib.Path(self._param("state_dir"))
         state_dir.mkdir(parents=True, exist_ok=True)
@@ -155,7 +159,8 @@ class MasterNode(Node):
             PlanConfig(self._param("spoon_capacity_g"), self._param("granule_tolerance_g"),
                        self._param("herb_threshold_g")),
             on_stock_low=self._stock_low, authenticate=self._make_authenticator(),
-            confirm_bowl_exchange=self._param("confirm_bowl_exchange"))
+            confirm_bowl_exchange=self._param("confirm_bowl_exchange"),
+            repeat_window_s=3600.0 * self._param("repeat_window_h"))
         self._operator_verifier = (
             Verifier.from_path(self._param("trusted_keys"), seen=self.ledger.knows_request)
             if self._param("require_signatures") else None)

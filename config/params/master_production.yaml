@@ -13,3 +13,5 @@
     trusted_keys: config/keys/trusted
     # Each granule prescription's bowl is taken away and confirmed before the next one pours.
     confirm_bowl_exchange: true
+    # A patient's order of the same medicines within a day is accepted with a warning naming the first.
+    repeat_window_h: 24.0

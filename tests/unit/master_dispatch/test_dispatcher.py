@@ -599,3 +599,30 @@ def test_a_master_that_stops_dispatching_records_the_answers_in_flight_and_sends
     assert [r.dose_id for r in ledger.records("RX-G1")] == sorted(g.dose_id for g in in_flight)
     planned = {dose["dose_id"] for dose in ledger.pending("RX-G1")}
     assert planned and not planned & {g.dose_id for g in in_flight}
+
+
+def test_a_patients_prescription_of_the_same_medicines_within_the_window_is_accepted_with_a_warning(tmp_path):
+    now = [1000.0]
+    formulary = Formulary(str(tmp_path / "formulary.sqlite"))
+    ledger = Ledger(str(tmp_path / "ledger.sqlite"), clock=lambda: now[0])
+    try:
+        cell = FakeCell()
+        d = Dispatcher(formulary, ledger, cell.statuses.append, cell.records.append, cell.sent.append,
+                       repeat_window_s=3600.0)
+        first = {**GRANULES, "doses": 1, "patient": "Patient/7"}
+        assert "Patient/7" not in d.submit(first).reason
+        now[0] += 12 * 60
+        again = d.submit({**first, "id": "RX-G2"})  # the same order sent again under a new id
+        assert again.state != REJECTED
+        assert again.reason.endswith("; Patient/7 had RX-G1 of the same medicines accepted 12 min ago: "
+                                     "check it is not one prescription sent twice")
+        assert ledger.prescription("RX-G2")["reason"] == again.reason  # kept, and told again on a restart
+        # Another patient, other medicines, or the window past: nothing to say.
+        assert "RX-G1" not in d.submit({**first, "id": "RX-G3", "patient": "Patient/8"}).reason
+        fewer = {**first, "id": "RX-G4", "items": first["items"][:2]}
+        assert "RX-G1" not in d.submit(fewer).reason
+        now[0] += 3601.0
+        assert "same medicines" not in d.submit({**first, "id": "RX-G5"}).reason
+    finally:
+        formulary.close()
+        ledger.close()
