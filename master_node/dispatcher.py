@@ -485,6 +485,8 @@ class Dispatcher:
         lines = self._lines()
         holders = {cell: line[0] for cell, line in lines.items()}
         for cell, line in lines.items():
+            if cell in self._offline_cells:
+                continue  # what waits there was told it waits for the cell (_move_off)
             for place, pid in enumerate(line[1:], start=1):
                 self._tell_queued(pid, cell, line[0], place)
         for queue, goals in self._queues.items():
@@ -492,11 +494,11 @@ class Dispatcher:
                 continue
             if goals[0].prescription_id != holders.get(goals[0].cell):
                 continue  # the bowl (packets) is another prescription's
+            if goals[0].cell in self._offline_cells and not self._started(goals[0].prescription_id):
+                continue  # an offline cell begins nothing new (and it was told so: _move_off)
             if goals[0].cell in self._full_bowls:
                 self._tell_bowl_wait(goals[0])
                 continue  # the last prescription's bowl (packets) is still on the cell
-            if goals[0].cell in self._offline_cells and not self._started(goals[0].prescription_id):
-                continue  # an offline cell begins nothing new
             goal = goals.popleft()
             if self.ledger.dose_state(goal.dose_id) == "planned":
                 self.ledger.dispatch(goal.dose_id)
@@ -718,7 +720,7 @@ class Dispatcher:
         more = f" and {place - 1} more" if place > 1 else ""
         queued = (f"queued on cell {cell!r} behind {first}{more}: its {what} "
                   f"{'take' if what == 'packets' else 'takes'} one prescription at a time")
-        dose_id = next(g.dose_id for g in self._queued() if g.prescription_id == pid)
+        dose_id = next(g.dose_id for g in self._owed() if g.prescription_id == pid)
         told = self._as_accepted(self._orders[pid], dose_id)
         told.reason = "; ".join(r for r in (told.reason, queued) if r)
         self._tell(pid, ("queued", first, place), told)

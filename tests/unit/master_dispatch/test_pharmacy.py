@@ -185,6 +185,19 @@ def test_work_no_other_cell_can_take_waits_for_its_offline_cell(pharmacy):
     assert pharmacy.final("RX-3").state == DONE
 
 
+def test_work_waiting_for_its_offline_cell_is_not_told_a_queue_place_it_does_not_have(pharmacy):
+    for pid in ("RX-1", "RX-2", "RX-3", "RX-4", "RX-5"):  # powder: 1, 3, 5; powder_b: 2, 4
+        pharmacy.d.submit(granules(pid))
+    assert "behind RX-1 and 1 more" in pharmacy.final("RX-5").reason
+    pharmacy.d.set_cell_online("powder_b", False)
+    pharmacy.d.set_cell_online("powder", False)
+    pharmacy.answer()  # RX-1 and RX-2 finish; the places of RX-3, RX-5 and RX-4 on powder move up
+    assert all(pharmacy.final(pid).code == "WAITING_FOR_CELL" for pid in ("RX-3", "RX-4", "RX-5"))
+    pharmacy.d.set_cell_online("powder", True)
+    assert pharmacy.final("RX-5").reason.endswith("queued on cell 'powder' behind RX-3: its bowl takes one "
+                                                  "prescription at a time")
+
+
 def test_a_moved_prescription_queues_behind_what_its_new_cell_already_has(pharmacy):
     """Moved at the back of the new cell's queues and of its order of arrival, so the bowl
     never waits for a prescription stuck behind another in a shelf's queue."""
