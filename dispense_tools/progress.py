@@ -137,7 +137,8 @@ class Board:
             why = ": ".join(s for s in (p.code, p.reason) if s)
             if why:
                 text += f"  {why}" + (f" [{p.item}]" if p.item else "")
-            rows.append(Row(f"rx {pid}", text, (p.state, p.done, p.total)))
+            # What it waits for is a milestone too: a log then shows its place in the queue move up.
+            rows.append(Row(f"rx {pid}", text, (p.state, p.done, p.total, p.code, p.reason)))
         for name, d in sorted(self._devices.items()):
             fraction = d.amount / d.target if d.amount is not None and d.target else None
             text = f"{name:<{NAME_WIDTH}} {d.phase:<{STATE_WIDTH}} {bar(fraction)}"

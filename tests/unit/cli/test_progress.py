@@ -71,6 +71,8 @@ def test_line_mode_prints_a_row_again_only_at_a_milestone():
     for grams in (0.5, 1.0, 1.5):  # grams alone are no milestone
         board.device("shelf_1", "discharging", grams, 5.0)
         screen.show(board.rows())
+    board.prescription("RX-1", "ACCEPTED", 0, 2, reason="queued on cell 'powder' behind RX-0")
+    screen.show(board.rows())
     board.prescription("RX-1", "IN_PROGRESS", 1, 2)
     board.dose("RX-1/0/0/0", "RX-1", "A", 5.0, 5.0, 0.1, 0, "shelf_1")
     screen.show(board.rows())
@@ -78,8 +80,9 @@ def test_line_mode_prints_a_row_again_only_at_a_milestone():
     lines = out.getvalue().splitlines()
     assert CLEAR not in out.getvalue()
     assert [line.split()[0:2] for line in lines] == [
-        ["RX-1", "ACCEPTED"], ["shelf_1", "moving"], ["shelf_1", "discharging"], ["RX-1", "IN_PROGRESS"],
-        ["RX-1/0/0/0", "A"]]
+        ["RX-1", "ACCEPTED"], ["shelf_1", "moving"], ["shelf_1", "discharging"], ["RX-1", "ACCEPTED"],
+        ["RX-1", "IN_PROGRESS"], ["RX-1/0/0/0", "A"]]
+    assert lines[3].endswith("queued on cell 'powder' behind RX-0")
     assert "0.50/5.00 g" in lines[2]
 
 
