@@ -1,7 +1,10 @@
 """Mass units a prescription may be written in, converted to grams.
 
-Traditional units follow the 16-liang jin of 500 g that the herb paper uses (Table 2 footnote:
-1 mace (錢) = 3.125 g): 1 jin = 16 liang, 1 liang = 10 qian, 1 qian = 10 fen, 1 fen = 10 li.
+Traditional units nest in the 16-liang jin: 1 jin = 16 liang, 1 liang = 10 qian, 1 qian = 10 fen,
+1 fen = 10 li. How many grams a jin is depends on where the prescriber writes: 500 g in the herb
+paper (Table 2 footnote: 1 mace (錢) = 3.125 g), the default here; 604.79 g for the Hong Kong
+catty and tael; 600 g in Taiwan. The pharmacy's policy (master_node/data/policy.yaml, jin_g)
+says which, and every conversion takes it.
 """
 import unicodedata
 
@@ -11,16 +14,8 @@ QIAN_G = LIANG_G / 10  # 3.125 g, herb paper Table 2 footnote
 FEN_G = QIAN_G / 10  # 0.3125 g
 LI_G = FEN_G / 10  # 0.03125 g
 
-GRAMS_PER_UNIT = {
-    "g": 1.0,
-    "mg": 0.001,
-    "kg": 1000.0,
-    "jin": JIN_G,
-    "liang": LIANG_G,
-    "qian": QIAN_G,
-    "fen": FEN_G,
-    "li": LI_G,
-}
+METRIC_G = {"g": 1.0, "mg": 0.001, "kg": 1000.0}
+PER_JIN = {"jin": 1.0, "liang": 1 / 16, "qian": 1 / 160, "fen": 1 / 1600, "li": 1 / 16000}
 
 _ALIASES = {
     "g": ("g", "gm", "gram", "grams", "克"),
@@ -66,9 +61,11 @@ def canonical_unit(unit: str) -> str:
     return name
 
 
-def grams_per_unit(unit: str) -> float:
-    return GRAMS_PER_UNIT[canonical_unit(unit)]
+def grams_per_unit(unit: str, jin_g: float = JIN_G) -> float:
+    """Grams in one `unit`; a traditional unit as a part of a jin of `jin_g` grams."""
+    name = canonical_unit(unit)
+    return METRIC_G[name] if name in METRIC_G else jin_g * PER_JIN[name]
 
 
-def to_grams(amount: float, unit: str) -> float:
-    return float(amount) * grams_per_unit(unit)
+def to_grams(amount: float, unit: str, jin_g: float = JIN_G) -> float:
+    return float(amount) * grams_per_unit(unit, jin_g)

@@ -140,6 +140,7 @@ class Policy:
     max_order_total_g: dict
     combination_level: str
     override_level: str
+    jin_g: float  # grams in the jin that the traditional units (liang, qian, ...) are parts of
 
 
 def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
@@ -158,7 +159,10 @@ def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
         max_order_total_g={form: float(limits["max_order_total_g"][form]) for form in FORMS},
         combination_level=doc["toxic"]["combination_level"],
         override_level=doc["toxic"]["override_level"],
+        jin_g=float(doc["units"]["jin_g"]),
     )
+    if not 400 <= policy.jin_g <= 700:  # the jins in use: 500 g, 600 g (Taiwan), 604.79 g (Hong Kong)
+        raise FormularyError(f"policy.yaml: a jin of {policy.jin_g:g} g is no jin in use (500, 600 or 604.79 g)")
     for level in (policy.combination_level, policy.override_level):
         if level not in TOXICITY:
             raise FormularyError(f"policy.yaml: unknown toxicity {level!r}")

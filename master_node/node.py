@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from dispense_common import errors, signing, state_lock
+from dispense_common import errors, signing, state_lock, units
 from dispense_common.ledger import DatabaseFileError, Ledger
 from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
@@ -191,7 +191,9 @@ class MasterNode(Node):
         if resumed:
             self.get_logger().warning(f"resumed {resumed} dose(s) from the ledger after a restart")
         self._publish_inventory()  # after resume: it takes off the stock what was recorded before a stop
-        self.get_logger().info(f"master ready; state in {state_dir}")
+        # A jin of the wrong place would weigh every traditional-unit item wrong by the same share.
+        self.get_logger().info(f"master ready; state in {state_dir}; 1 mace (qian) = "
+                               f"{units.to_grams(1, 'qian', self.formulary.policy.jin_g):.4g} g by policy.yaml")
 
     def _make_authenticator(self):
         if not self._param("require_signatures"):

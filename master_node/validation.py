@@ -273,7 +273,7 @@ def _resolve_items(rx: Prescription, formulary: Formulary,
                                     f"{label}: not in the formulary{hint}", item.medicine))
             continue
         try:
-            grams = to_grams(item.amount, item.unit)
+            grams = to_grams(item.amount, item.unit, formulary.policy.jin_g)
         except UnknownUnit as e:
             problems.append(Problem(safety.UNKNOWN_UNIT, f"{label}: {e}", item.medicine))
             continue

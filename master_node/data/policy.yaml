@@ -49,3 +49,11 @@ toxic:
   # Assumption: cell policy; 有大毒 medicines are controlled (醫療用毒性藥品) and belong in a
   # pharmacist's hands.
   override_level: 有大毒
+
+units:
+  # Grams in the jin (斤) that the traditional units are parts of (16 liang 兩, 160 qian 錢 or
+  # mace, 1600 fen 分, 16000 li 厘): what the prescribers this pharmacy serves mean by them.
+  # Herb paper Table 2 footnote: 1 mace = 3.125 g, the jin of 500 g in 16 liang. Elsewhere the
+  # same words weigh more: Hong Kong 604.79 g (Weights and Measures Ordinance, Cap. 68: 1 catty
+  # = 0.60478982 kg, so 1 tael = 37.80 g and 1 mace = 3.780 g), Taiwan 600 g (1 台兩 = 37.5 g).
+  jin_g: 500

@@ -1,11 +1,14 @@
 import dataclasses
 import math
+import shutil
 from types import SimpleNamespace
 
 import pytest
+import yaml
 
 from dispense_common.ledger import Ledger
 from master_node import safety
+from master_node.formulary import DATA_DIR, Formulary, FormularyError
 from master_node.validation import Prescription, validate
 from tests.unit.master.rx_samples import YI_GUAN_JIAN, rx, yi_guan_jian
 
@@ -34,6 +37,26 @@ def test_yi_guan_jian_is_accepted_with_grams_per_packet(formulary):
     # 生地黃 7 mace = 21.9 g is above the ChP 10-15 g but below the hard maximum: a warning.
     assert any("Dried Rehmannia Root" in w and "usual" in w for w in result.warnings)
     assert any("有小毒" in w for w in result.warnings)
+
+
+def test_traditional_units_weigh_the_jin_of_the_pharmacys_policy(tmp_path):
+    """A Hong Kong pharmacy's mace is a tenth of its tael, 37.80 g: the herb paper's 3.125 g would
+    give every traditional-unit item 17 % short."""
+    data = tmp_path / "data"
+    shutil.copytree(DATA_DIR, data)
+    policy = yaml.safe_load((data / "policy.yaml").read_text(encoding="utf-8"))
+    policy["units"]["jin_g"] = 604.78982
+    (data / "policy.yaml").write_text(yaml.safe_dump(policy, allow_unicode=True), encoding="utf-8")
+    formulary = Formulary(":memory:", data_dir=data)
+    try:
+        result = validate(rx([("麥冬", 3, "mace"), ("當歸", 0.25, "tael"), ("枸杞子", 2, "g")]), formulary)
+        assert [i.grams_per_dose for i in result.items] == pytest.approx([3 * 3.7799364, 9.449841, 2.0])
+        policy["units"]["jin_g"] = 60.48  # a slip of the decimal point
+        (data / "policy.yaml").write_text(yaml.safe_dump(policy, allow_unicode=True), encoding="utf-8")
+        with pytest.raises(FormularyError, match="a jin of 60.48 g"):
+            Formulary(":memory:", data_dir=data)
+    finally:
+        formulary.close()
 
 
 def test_ros_message_like_object_is_accepted(formulary):

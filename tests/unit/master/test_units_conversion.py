@@ -28,6 +28,14 @@ def test_traditional_units_nest_as_the_16_liang_jin():
     assert to_grams(10, "li") == pytest.approx(to_grams(1, "fen"))
 
 
+def test_a_traditional_unit_is_its_part_of_the_jin_given():
+    # Hong Kong (Weights and Measures Ordinance, Cap. 68): 1 catty = 604.78982 g, 1 tael = 37.80 g.
+    assert to_grams(1, "tael", jin_g=604.78982) == pytest.approx(37.7993638)
+    assert to_grams(1, "mace", jin_g=604.78982) == pytest.approx(3.77993638)
+    assert to_grams(1, "錢", jin_g=600.0) == pytest.approx(3.75)  # Taiwan
+    assert to_grams(2, "g", jin_g=600.0) == 2.0  # metric units do not move
+
+
 def test_yi_guan_jian_packet_weight():
     # Herb paper Table 2: 21.5 mace per packet at 3.125 g per mace.
     assert sum(to_grams(a, "mace") for _, a in YI_GUAN_JIAN) == pytest.approx(67.1875)
