@@ -54,7 +54,7 @@ _CALIBRATION = {"herb": str, "method": str, "coefficients": [float], "r_squared"
                 "samples": int, "widths_mm": [float], "grams": [float], "params_json": str}
 
 # The signed fields of each kind, as in dispense_msgs (Prescription, Refill.srv,
-# SetClawCalibration.srv, ExchangeBowl.srv). A pharmacist's override of a rule travels inside the
+# SetClawCalibration.srv, ExchangeBowl.srv, CancelPrescription.srv). A pharmacist's override of a rule travels inside the
 # prescription ("RULE_ID:pharmacist:reason" in Prescription.overrides), signed with it.
 SCHEMAS: dict[str, dict] = {
     "prescription": {"id": str, "prescriber": str, "source": str, "patient": str,
@@ -64,10 +64,11 @@ SCHEMAS: dict[str, dict] = {
                "operator_id": str, "request_id": str},
     "calibrate": {"calibration": _CALIBRATION, "operator_id": str, "request_id": str},
     "exchange_bowl": {"cell": str, "prescription_id": str, "operator_id": str, "request_id": str},
+    "cancel": {"prescription_id": str, "operator_id": str, "reason": str, "request_id": str},
 }
 # Which field names the signer of each kind.
 SIGNER_FIELD = {"prescription": "signer", "refill": "operator_id", "calibrate": "operator_id",
-                "exchange_bowl": "operator_id"}
+                "exchange_bowl": "operator_id", "cancel": "operator_id"}
 
 
 class AuthError(Exception):
@@ -173,7 +174,7 @@ def signed(fields: Mapping, private_key: Ed25519PrivateKey, signer_id: str,
 
 # What makes a signed message single-use: a prescription's id, an operator request's request_id.
 NONCE_FIELD = {"prescription": "id", "refill": "request_id", "calibrate": "request_id",
-               "exchange_bowl": "request_id"}
+               "exchange_bowl": "request_id", "cancel": "request_id"}
 
 
 def nonce(fields: Any, kind: str = "prescription") -> str:

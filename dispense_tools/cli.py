@@ -5,6 +5,7 @@
     dispense inventory [MEDICINE]
     dispense refill CONTAINER GRAMS --lot LOT --operator ID [--medicine CODE] [--sign KEY]
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
+    dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
@@ -344,27 +345,30 @@ def cmd_inventory(args) -> int:
     return EXIT_OK
 
 
-def _sign_request(request, args, kind: str) -> None:
+def _operator_request(srv_type, service: str, kind: str, args, **fields):
+    """Sign (with --sign) and send an operator request to the master; its answer, or CliError
+    with the master's refusal."""
     from dispense_common import signing
 
+    request = srv_type.Request(operator_id=args.operator, request_id=f"{kind}/{uuid.uuid4()}", **fields)
     if args.sign:
         try:
             request.signature = signing.sign(request, signing.load_private_key(args.sign), args.operator,
                                              kind=kind)
         except ValueError as exc:
             raise CliError(str(exc)) from None
+    with Session(args.timeout) as session:
+        response = session.call(srv_type, f"/master/{service}", request)
+    if not response.success:
+        raise CliError(response.message)
+    return response
 
 
 def cmd_refill(args) -> int:
     from dispense_msgs.srv import Refill
 
-    request = Refill.Request(container=args.container, medicine_code=args.medicine or "", grams=args.grams,
-                             lot=args.lot, operator_id=args.operator, request_id=f"refill/{uuid.uuid4()}")
-    _sign_request(request, args, "refill")
-    with Session(args.timeout) as session:
-        response = session.call(Refill, "/master/refill", request)
-    if not response.success:
-        raise CliError(response.message)
+    response = _operator_request(Refill, "refill", "refill", args, container=args.container,
+                                 medicine_code=args.medicine or "", grams=args.grams, lot=args.lot)
     item = response.item
     print(f"{response.message}; {item.container} now holds {item.grams:.1f} g of {item.medicine}")
     return EXIT_OK
@@ -373,14 +377,16 @@ def cmd_refill(args) -> int:
 def cmd_exchange_bowl(args) -> int:
     from dispense_msgs.srv import ExchangeBowl
 
-    request = ExchangeBowl.Request(cell=args.cell, prescription_id=args.prescription_id,
-                                   operator_id=args.operator, request_id=f"exchange_bowl/{uuid.uuid4()}")
-    _sign_request(request, args, "exchange_bowl")
-    with Session(args.timeout) as session:
-        response = session.call(ExchangeBowl, "/master/exchange_bowl", request)
-    if not response.success:
-        raise CliError(response.message)
-    print(response.message)
+    print(_operator_request(ExchangeBowl, "exchange_bowl", "exchange_bowl", args, cell=args.cell,
+                            prescription_id=args.prescription_id).message)
+    return EXIT_OK
+
+
+def cmd_cancel(args) -> int:
+    from dispense_msgs.srv import CancelPrescription
+
+    print(_operator_request(CancelPrescription, "cancel_prescription", "cancel", args,
+                            prescription_id=args.prescription_id, reason=args.reason).message)
     return EXIT_OK
 
 
@@ -571,6 +577,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("cell", help="the cell, e.g. powder or herb")
     p.add_argument("prescription_id", help="whose bowl (packets) was taken away (as on its label)")
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
+    p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
+
+    p = command("cancel", cmd_cancel, "stop a prescription: its doses not yet sent to a device are not "
+                "dispensed, those a device has begun finish; it ends FAILED, code CANCELLED")
+    p.add_argument("prescription_id")
+    p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
+    p.add_argument("--reason", required=True, help="why; kept in every cancelled dose's record")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
 
     p = command("reassign-container", cmd_reassign_container, "with the master stopped, record that containers "

@@ -34,7 +34,7 @@ import math
 import sqlite3
 import threading
 from collections import deque
-from typing import Callable
+from typing import Callable, Iterable
 
 from dispense_common import errors
 from dispense_common.ledger import (OUTCOME_CANCELLED, OUTCOME_FAILED, OUTCOME_OK,
@@ -106,6 +106,7 @@ class _Order:
     failed: list = dataclasses.field(default_factory=list)  # (item label, error text)
     cell: str = ""
     kind: str = ""  # granules | raw_herbs
+    cancelled: str = ""  # by whom and why, once an operator has cancelled it (cancel)
 
 
 class Dispatcher:
@@ -220,6 +221,49 @@ class Dispatcher:
                 f"{_ago(earlier['age_s'])} ago: check it is not one prescription sent twice"
                 for earlier in self.ledger.for_patient(patient, self.repeat_window_s)
                 if earlier["medicines"] == medicines]
+
+    def cancel(self, prescription_id: str, operator_id: str, reason: str, unsent: Iterable[Goal] = ()) -> str:
+        """An operator stops a prescription: its doses not yet sent are recorded as cancelled,
+        not dispensed; those a device has begun finish and are recorded as they come, since a
+        spoon or a claw stopped half-way would hold powder or herbs no record accounts for.
+        `unsent`: goals handed to send_goal that no device has received yet (waiting for their
+        server), which are withdrawn too. It then ends FAILED, code CANCELLED. Raises ValueError
+        naming why it cannot be cancelled.
+        A restarted master keeps what was recorded (its final status then lists each dose's
+        reason) but not the cancellation of a dose that was at a device when it stopped."""
+        if not operator_id.strip():
+            raise ValueError("name the operator who cancels it (operator_id)")
+        if not reason.strip():
+            raise ValueError("say why it is cancelled (reason): it goes into every cancelled dose's record")
+        with self._lock, self._one_commit():
+            order = self._orders.get(prescription_id)
+            if order is None or not self._owes(prescription_id):
+                known = self.ledger.prescription(prescription_id)
+                state = f" (it is {known['state']})" if known else ""
+                raise ValueError(f"{prescription_id!r} is not being dispensed{state}: nothing to cancel")
+            if order.cancelled:
+                raise ValueError(f"{prescription_id} is being cancelled already ({order.cancelled}); "
+                                 "the doses its devices have begun finish first")
+            order.cancelled = f"cancelled by {operator_id}: {reason}"
+            queued = [g for g in self._queued() if g.prescription_id == prescription_id]
+            for goal in queued:
+                self._queues[goal.queue].remove(goal)
+            withdrawn = [g for g in unsent if g.prescription_id == prescription_id
+                         and self._in_flight.get(g.queue) is not None and self._in_flight[g.queue].dose_id == g.dose_id]
+            doomed = queued + withdrawn
+            for goal in doomed:
+                if self.ledger.dose_state(goal.dose_id) == "planned":
+                    self.ledger.dispatch(goal.dose_id)
+                result = self.unsent_result(goal, order.cancelled)
+                if result.error_code == errors.DEVICE_FAULT:  # no device can have begun it
+                    result = dataclasses.replace(result, error_code=errors.CANCELLED, cancelled=True)
+                self._take(goal, result)
+            begun = sum(g.prescription_id == prescription_id for g in self._in_flight.values())
+            if not doomed:
+                self._report(order)
+            self._pump()
+            return (f"{prescription_id} {order.cancelled}: {len(doomed)} dose(s) not dispensed"
+                    + (f", {begun} begun at a device finishing" if begun else ""))
 
     def _not_recorded(self, raw, exc: sqlite3.Error) -> StatusUpdate:
         """The ledger rolled the prescription back; forget what memory holds of it too, which
@@ -478,10 +522,10 @@ class Dispatcher:
                 self._move(pid, self._out_of_service[queue])
             while goals:
                 doomed.append((queue, goals.popleft()))
-        for queue, goal in doomed:  # each failure pumps again, finding these queues empty
+        for queue, goal in doomed:
             if self.ledger.dose_state(goal.dose_id) == "planned":
                 self.ledger.dispatch(goal.dose_id)
-            self.on_result(goal, self.unsent_result(goal, self._out_of_service[queue]))
+            self._take(goal, self.unsent_result(goal, self._out_of_service[queue]))
         lines = self._lines()
         holders = {cell: line[0] for cell, line in lines.items()}
         for cell, line in lines.items():
@@ -515,15 +559,22 @@ class Dispatcher:
         """Record a device's answer to a goal and send the next goal of that queue. A late
         answer to a goal already recorded (see device_lost) changes nothing."""
         with self._lock:
-            record = self._record(goal, result)
-            in_flight = self._in_flight.get(goal.queue)
-            if in_flight is not None and in_flight.dose_id == goal.dose_id:
-                del self._in_flight[goal.queue]
-            if self.ledger.record(record):
-                self.publish_record(record)
-                self._account(goal, record)
+            record = self._take(goal, result)
             self._pump()
             return record
+
+    def _take(self, goal: Goal, result: DeviceResult) -> DoseRecord:
+        """Record an answer and account for it, without sending anything: a caller recording
+        several doses at once pumps after the last, once their prescription's end (and its bowl
+        waiting) is known, so no other prescription's dose goes into that bowl meanwhile."""
+        record = self._record(goal, result)
+        in_flight = self._in_flight.get(goal.queue)
+        if in_flight is not None and in_flight.dose_id == goal.dose_id:
+            del self._in_flight[goal.queue]
+        if self.ledger.record(record):
+            self.publish_record(record)
+            self._account(goal, record)
+        return record
 
     def device_lost(self, queue: str, reason: str) -> DoseRecord | None:
         """The device serving `queue` restarted (or vanished) with a goal in flight. Nobody
@@ -647,9 +698,19 @@ class Dispatcher:
         """An order's status once a dose of it is recorded: its progress, or its final state once
         nothing is owed."""
         finished = order.done >= order.total and not self._owes(order.prescription_id)
+        if not finished and order.cancelled:
+            return StatusUpdate(order.prescription_id, IN_PROGRESS, "CANCELLED",
+                                f"{order.cancelled}; the doses its devices have begun finish first", "",
+                                order.done, order.total, order.cell)
         if not finished:
             return StatusUpdate(order.prescription_id, IN_PROGRESS, done=order.done, total=order.total,
                                 cell=order.cell)
+        if order.cancelled:
+            dispensed = order.done - len(order.failed)
+            bowl = self._bowl_full(order)
+            reason = "; ".join(r for r in (order.cancelled, f"{dispensed} of {order.total} doses dispensed", bowl) if r)
+            return StatusUpdate(order.prescription_id, FAILED, "CANCELLED", reason, "", order.done, order.total,
+                                order.cell)
         if order.failed:
             item = order.failed[0][0]
             failures = "; ".join(f"{i}: {t}" for i, t in order.failed)

@@ -2,7 +2,8 @@
 
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
 (latched), /diagnostics (status "master", WARN while authentication is off); services
-~/get_inventory, ~/refill, ~/get_claw_calibration, ~/set_claw_calibration; action clients
+~/get_inventory, ~/refill, ~/exchange_bowl, ~/cancel_prescription, ~/get_claw_calibration,
+~/set_claw_calibration; action clients
 /<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
 """
@@ -25,7 +26,8 @@ from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
                                Prescription, PrescriptionStatus, SimTruth)
-from dispense_msgs.srv import ExchangeBowl, GetClawCalibration, GetInventory, Refill, SetClawCalibration
+from dispense_msgs.srv import (CancelPrescription, ExchangeBowl, GetClawCalibration, GetInventory, Refill,
+                               SetClawCalibration)
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin_until_signal
@@ -175,6 +177,7 @@ class MasterNode(Node):
         self.create_service(GetInventory, "~/get_inventory", self._get_inventory)
         self.create_service(Refill, "~/refill", self._refill)
         self.create_service(ExchangeBowl, "~/exchange_bowl", self._exchange_bowl)
+        self.create_service(CancelPrescription, "~/cancel_prescription", self._cancel_prescription)
         self.create_service(GetClawCalibration, "~/get_claw_calibration", self._get_calibration)
         self.create_service(SetClawCalibration, "~/set_claw_calibration", self._set_calibration)
         # A device node that restarts publishes its status afresh: its sequence numbers start
@@ -482,6 +485,18 @@ class MasterNode(Node):
             self.get_logger().info(f"{message} (by {request.operator_id!r})")
             return message
         return self._operator_request("exchange_bowl", "bowl exchange", request, response, exchange)
+
+    def _cancel_prescription(self, request, response):
+        def cancel():
+            # Goals waiting here for their device's server have reached no device: withdrawn too.
+            unsent = [g for g in self._outbox if g.dose_id not in self._started]
+            message = self.dispatcher.cancel(request.prescription_id, request.operator_id, request.reason, unsent)
+            self._outbox = [g for g in self._outbox
+                            if g.prescription_id != request.prescription_id or g.dose_id in self._started]
+            self.get_logger().warning(message)
+            self._publish_inventory()
+            return message
+        return self._operator_request("cancel", "cancellation", request, response, cancel)
 
     def _get_calibration(self, request, response):
         found = self.formulary.lookup(request.herb)

@@ -1,6 +1,7 @@
 """A tiny stand-in for the master, for the `dispense` graph tests.
 
-Serves /master/get_inventory and /master/refill from a fixed stock; answers each prescription on
+Serves /master/get_inventory and /master/refill from a fixed stock, and /master/cancel_prescription
+by repeating what it was asked (refusing an id it never saw); answers each prescription on
 /prescriptions: REJECTED when its id starts with "BAD", REJECTED as DUPLICATE_PRESCRIPTION when it
 has the id of one answered before, else ACCEPTED, then one dose per item (and dose), each with
 shelf_1 action feedback, a dose record and an IN_PROGRESS status, then DONE.
@@ -18,7 +19,7 @@ from unique_identifier_msgs.msg import UUID
 
 from dispense_msgs.action import DispenseFromGallipot
 from dispense_msgs.msg import DoseRecord, InventoryItem, Prescription, PrescriptionStatus
-from dispense_msgs.srv import GetInventory, Refill
+from dispense_msgs.srv import CancelPrescription, GetInventory, Refill
 
 # The master's QoS (master_node/node.py).
 LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -46,6 +47,7 @@ class FakeMaster(Node):
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(GetInventory, "~/get_inventory", self.get_inventory)
         self.create_service(Refill, "~/refill", self.refill)
+        self.create_service(CancelPrescription, "~/cancel_prescription", self.cancel)
         self.steps: list = []  # what to publish next, one per timer tick
         self.seen: set[str] = set()
         self.create_timer(STEP_S, self.step)
@@ -62,6 +64,12 @@ class FakeMaster(Node):
             return response
         item.grams += request.grams
         response.success, response.message, response.item = True, f"{item.container}: +{request.grams:.1f} g", item
+        return response
+
+    def cancel(self, request, response):
+        response.success = request.prescription_id in self.seen and request.request_id.startswith("cancel/")
+        response.message = (f"{request.prescription_id} cancelled by {request.operator_id}: {request.reason}"
+                            if response.success else f"cancellation refused: {request.prescription_id!r} is not being dispensed")
         return response
 
     def publish_status(self, pid, state, done=0, total=0, code="", reason=""):

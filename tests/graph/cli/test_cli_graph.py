@@ -1,4 +1,4 @@
-"""`dispense inventory`, `refill`, `submit [--watch]`, `watch` and `record` + `report` against a
+"""`dispense inventory`, `refill`, `cancel`, `submit [--watch]`, `watch` and `record` + `report` against a
 stand-in master over DDS.
 
 The stand-in (fake_master.py) runs in its own process on this test's own ROS_DOMAIN_ID; every
@@ -85,6 +85,15 @@ def test_refill_reports_the_new_stock_or_the_refusal(master):
     refused = dispense(master, "refill", "drawer_9", "50", "--lot", "L-200", "--operator", "op1")
     assert refused.returncode == cli.EXIT_ERROR
     assert refused.stderr.strip() == "dispense: refill refused: no container drawer_9"
+
+
+def test_cancel_sends_the_operator_and_reason_and_exits_on_a_refusal(master, tmp_path):
+    assert dispense(master, "submit", rx_file(tmp_path, "RX-CLI-CANCEL")).returncode == 0
+    done = dispense(master, "cancel", "RX-CLI-CANCEL", "--operator", "op1", "--reason", "sent twice")
+    assert done.returncode == 0 and done.stdout.strip() == "RX-CLI-CANCEL cancelled by op1: sent twice"
+    refused = dispense(master, "cancel", "RX-NEVER", "--operator", "op1", "--reason", "typo")
+    assert refused.returncode == cli.EXIT_ERROR
+    assert refused.stderr.strip() == "dispense: cancellation refused: 'RX-NEVER' is not being dispensed"
 
 
 def test_submit_watch_follows_the_prescription_to_done(master, tmp_path):

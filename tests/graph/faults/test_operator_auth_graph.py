@@ -1,5 +1,5 @@
 """Operator requests to a master with authentication on, the master in its own process: refills,
-bowl exchanges and claw calibrations must be signed by a trusted key, and each signed request is single-use by
+bowl exchanges, cancellations and claw calibrations must be signed by a trusted key, and each signed request is single-use by
 its request_id. Every request that passes authentication is kept in the ledger."""
 import json
 import shutil
@@ -9,10 +9,13 @@ import pytest
 
 from dispense_common import signing
 from dispense_common.ledger import Ledger
-from dispense_msgs.msg import ClawCalibration
-from dispense_msgs.srv import ExchangeBowl, Refill, SetClawCalibration
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from dispense_msgs.msg import ClawCalibration, Prescription, PrescriptionStatus
+from dispense_msgs.srv import CancelPrescription, ExchangeBowl, Refill, SetClawCalibration
+from dispense_tools.his_intake import to_message
 from master_node.formulary import DATA_DIR
-from tests.ros_graph import graph_env, python_cmd, running, spinning_node
+from tests.ros_graph import graph_env, python_cmd, running, spinning_node, wait_until
 
 pytestmark = pytest.mark.timeout(120)
 TIMEOUT_S = 30.0
@@ -40,7 +43,10 @@ def master(tmp_path_factory):
         exchange = node.create_client(ExchangeBowl, "/master/exchange_bowl")
         assert calibrate.wait_for_service(timeout_sec=TIMEOUT_S)
         assert exchange.wait_for_service(timeout_sec=TIMEOUT_S)
-        yield {"refill": refill, "calibrate": calibrate, "exchange": exchange, "tmp": tmp,
+        cancel = node.create_client(CancelPrescription, "/master/cancel_prescription")
+        assert cancel.wait_for_service(timeout_sec=TIMEOUT_S)
+        yield {"refill": refill, "calibrate": calibrate, "exchange": exchange, "cancel": cancel, "node": node,
+               "tmp": tmp,
                "key": signing.load_private_key(tmp / "keys" / "op_wu.pem"),
                "rogue": signing.load_private_key(tmp / "rogue" / "op_wu.pem")}
 
@@ -111,3 +117,34 @@ def test_a_bowl_exchange_is_heard_only_when_signed(master):
     assert [(r["request_id"], r["accepted"]) for r in kept] == [("exchange_bowl/1", 0)]
     replayed = call(master["exchange"], request)
     assert not replayed.success and "already used" in replayed.message
+
+
+def test_a_cancellation_is_heard_only_when_signed_and_stops_the_prescription(master):
+    node, statuses = master["node"], []
+    node.create_subscription(PrescriptionStatus, "/prescription_status", statuses.append, QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    orders = node.create_publisher(Prescription, "/prescriptions",
+                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    assert wait_until(lambda: orders.get_subscription_count() > 0, TIMEOUT_S)
+    rx = {"id": "RX-CANCEL", "prescriber": "Dr Lin", "source": "test", "patient": "", "formula": "",
+          "kind": "granules", "doses": 1, "notes": "", "overrides": [],
+          "items": [{"medicine": "Chinese Angelica", "amount": 1.0, "unit": "g", "note": ""}]}
+    orders.publish(to_message(signing.signed(rx, master["key"], "op_wu")))
+
+    def told():
+        return [s for s in statuses if s.prescription_id == "RX-CANCEL"]
+    # No shelf runs here: its dose waits in the master for the shelf's server.
+    assert wait_until(lambda: any(s.state == PrescriptionStatus.IN_PROGRESS for s in told()), TIMEOUT_S), told()
+    request = CancelPrescription.Request(prescription_id="RX-CANCEL", operator_id="op_wu",
+                                         reason="sent twice", request_id="cancel/1")
+    refused = call(master["cancel"], request)
+    assert refused.message == "cancellation refused: authentication failed: the cancel is not signed"
+    request.signature = signing.sign(request, master["key"], "op_wu", kind="cancel")
+    done = call(master["cancel"], request)
+    assert done.success and done.message == "RX-CANCEL cancelled by op_wu: sent twice: 1 dose(s) not dispensed"
+    assert wait_until(lambda: told()[-1].state == PrescriptionStatus.FAILED, TIMEOUT_S), told()
+    # Its dose had been handed on to be sent, so its bowl is asked for all the same: the safe side.
+    assert told()[-1].code == "CANCELLED"
+    assert told()[-1].reason.startswith("cancelled by op_wu: sent twice; 0 of 1 doses dispensed; bowl ready")
+    [record] = Ledger(str(master["tmp"] / "state" / "ledger.sqlite")).records("RX-CANCEL")
+    assert record.error_text == "not dispensed: cancelled by op_wu: sent twice"

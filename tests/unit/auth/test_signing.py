@@ -193,6 +193,8 @@ def test_operator_requests(key):
         "calibrate": {"calibration": calibration, "operator_id": "op_wu", "request_id": "cal/1"},
         "exchange_bowl": {"cell": "powder", "prescription_id": "RX-9", "operator_id": "op_wu",
                           "request_id": "bowl/1"},
+        "cancel": {"prescription_id": "RX-9", "operator_id": "op_wu", "reason": "sent twice",
+                   "request_id": "cancel/1"},
     }
     used_signatures = set()
     verifier = Verifier({"op_wu": key.public_key()}, seen=used_signatures.__contains__)

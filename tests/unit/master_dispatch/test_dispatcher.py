@@ -626,3 +626,67 @@ def test_a_patients_prescription_of_the_same_medicines_within_the_window_is_acce
     finally:
         formulary.close()
         ledger.close()
+
+
+def test_a_cancelled_prescription_finishes_what_its_devices_began_and_dispenses_nothing_more(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 2})  # shelf_1: Chinese Angelica; shelf_2: the other two
+    d.submit({**GRANULES, "id": "RX-G2", "doses": 1})
+    begun = {g.queue: g for g in cell.sent}
+    cell.sent.clear()
+    message = d.cancel("RX-G1", "tech-7", "sent twice: see RX-G0")
+    assert message == ("RX-G1 cancelled by tech-7: sent twice: see RX-G0: 1 dose(s) not dispensed, "
+                       "2 begun at a device finishing")
+    [cancelled] = [r for r in cell.records if r.prescription_id == "RX-G1"]
+    assert cancelled.error_code == errors.CANCELLED and cancelled.measured_g == 0.0
+    assert cancelled.error_text == "not dispensed: cancelled by tech-7: sent twice: see RX-G0"
+    told = cell.statuses[-1]
+    assert (told.state, told.code) == (IN_PROGRESS, "CANCELLED") and "finish first" in told.reason
+    assert not cell.sent, "RX-G2 began in RX-G1's bowl"
+    with pytest.raises(ValueError, match="being cancelled already"):
+        d.cancel("RX-G1", "tech-7", "again")
+    for goal in begun.values():  # the spoons that were filling pour as usual
+        d.on_result(goal, DeviceResult(errors.OK, measured_g=goal.target_g, device=f"/{goal.queue}"))
+    final = [s for s in cell.statuses if s.prescription_id == "RX-G1"][-1]
+    assert (final.state, final.code, final.done, final.total) == (FAILED, "CANCELLED", 3, 3)
+    assert final.reason.startswith("cancelled by tech-7: sent twice: see RX-G0; 2 of 3 doses dispensed; bowl ready")
+    assert [r.outcome for r in ledger.records("RX-G1")].count(OUTCOME_OK) == 2
+    assert not cell.sent and d.bowls_waiting() == {"powder": "RX-G1"}, "RX-G2 poured into the cancelled one's bowl"
+    with pytest.raises(ValueError, match=r"'RX-G1' is not being dispensed \(it is failed\)"):
+        d.cancel("RX-G1", "tech-7", "too late")
+    with pytest.raises(ValueError, match="'RX-NONE' is not being dispensed: nothing to cancel"):
+        d.cancel("RX-NONE", "tech-7", "typo")
+    with pytest.raises(ValueError, match="reason"):
+        d.cancel("RX-G2", "tech-7", " ")
+
+
+def test_a_prescription_cancelled_before_it_began_ends_at_once_and_takes_no_bowl(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    d.submit({**GRANULES, "id": "RX-G2", "doses": 1})  # queued behind RX-G1
+    d.cancel("RX-G2", "tech-7", "the prescriber changed it")
+    final = [s for s in cell.statuses if s.prescription_id == "RX-G2"][-1]
+    assert (final.state, final.code) == (FAILED, "CANCELLED") and "0 of 3 doses dispensed" in final.reason
+    assert "bowl ready" not in final.reason and all(r.measured_g == 0 for r in ledger.records("RX-G2"))
+    # Its stock is no longer promised: only RX-G1's 1.0 g of Chinese Angelica is.
+    assert ledger.reserved_grams()["shelf_1/slot_1"] == pytest.approx(1.0)
+
+
+def test_a_cancelled_prescription_withdraws_the_goals_no_device_has_received(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    waiting = next(g for g in cell.sent if g.queue == "shelf_2")  # its server not up yet
+    at_shelf_1 = next(g for g in cell.sent if g.queue == "shelf_1")
+    cell.sent.clear()
+    assert d.cancel("RX-G1", "tech-7", "wrong patient", unsent=[waiting]).endswith(
+        "2 dose(s) not dispensed, 1 begun at a device finishing")
+    assert ledger.dose_state(waiting.dose_id) == "failed" and not cell.sent
+    d.on_result(at_shelf_1, DeviceResult(errors.OK, measured_g=at_shelf_1.target_g, device="/shelf_1"))
+    final = cell.statuses[-1]
+    assert (final.state, final.code) == (FAILED, "CANCELLED") and "1 of 3 doses dispensed" in final.reason
