@@ -54,6 +54,12 @@ shipped (seed scatter about 0.09), none to fewer grasps at as low an error beyon
 seeds 201-224 (k 0.94 on top-ups) gave 0.374 g and 1.844 grasps on the benchmark's seeds
 against 0.432 g and 1.900 as shipped, within what three seeds scatter.
 
+Nor does a wider choice of grasp region pay: among 12 or 30 near-densest regions instead of 5, or
+with 10-20 % less fill accepted (grasp_finder.dense_rois), ours at +-0.8 g on seeds 201-236 made
+1.925-1.958 grasps per packet against 1.910 as shipped (paired differences +0.015 to +0.048, each
+within its standard error of 0.03-0.05) at 0.379-0.387 g against 0.372 g. The candidates did
+spread wider (their centres 243-352 px apart against 224 px).
+
 The §3.1 experiment is the calibration benchmark's, taken from its run when none of the code
 it goes through has changed since (bench/calibration_herb.py, calibrate); the wall time then
 leaves it out. Every run (side x threshold x seed) builds its own cell from its seed and its own copy of the
