@@ -30,6 +30,7 @@ double it.
 """
 import contextlib
 import dataclasses
+import json
 import math
 import sqlite3
 import threading
@@ -229,8 +230,7 @@ class Dispatcher:
         `unsent`: goals handed to send_goal that no device has received yet (waiting for their
         server), which are withdrawn too. It then ends FAILED, code CANCELLED. Raises ValueError
         naming why it cannot be cancelled.
-        A restarted master keeps what was recorded (its final status then lists each dose's
-        reason) but not the cancellation of a dose that was at a device when it stopped."""
+        A restarted master finds the cancellation in the operator requests the ledger keeps."""
         if not operator_id.strip():
             raise ValueError("name the operator who cancels it (operator_id)")
         if not reason.strip():
@@ -367,7 +367,18 @@ class Dispatcher:
                       failed=[_failure(r) for r in self.ledger.records(pid, as_recorded=True)
                               if r.outcome != OUTCOME_OK and not _dropped(r)],
                       cell=owed[0].cell if owed else self._cell_of(doses),
-                      kind=self.ledger.prescription(pid)["received"].get("kind", ""))
+                      kind=self.ledger.prescription(pid)["received"].get("kind", ""),
+                      cancelled=self._cancellation(pid))
+
+    def _cancellation(self, pid: str) -> str:
+        """What an operator's cancellation of it said (cancel), from the operator requests the
+        ledger keeps with their answers: a dose its devices had begun may be answered only after
+        the restart, and its final status is still the cancellation's."""
+        for request in reversed(self.ledger.requests("cancel")):
+            fields = json.loads(request["received"])
+            if request["accepted"] and fields.get("prescription_id") == pid:
+                return f"cancelled by {fields['operator_id']}: {fields['reason']}"
+        return ""
 
     def _told_before_restart(self, order: _Order, doses: list[dict]) -> StatusUpdate:
         """The last status of an order that still owes doses, as far as the ledger keeps it: its

@@ -690,3 +690,22 @@ def test_a_cancelled_prescription_withdraws_the_goals_no_device_has_received(sto
     d.on_result(at_shelf_1, DeviceResult(errors.OK, measured_g=at_shelf_1.target_g, device="/shelf_1"))
     final = cell.statuses[-1]
     assert (final.state, final.code) == (FAILED, "CANCELLED") and "1 of 3 doses dispensed" in final.reason
+
+
+def test_a_restarted_master_ends_a_cancelled_prescription_as_cancelled(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    d.cancel("RX-G1", "tech-7", "sent twice")
+    # As the master node keeps the operator's request, with its answer (master_node/node.py _spend).
+    ledger.add_request("cancel/1", "cancel", "tech-7", {"prescription_id": "RX-G1", "operator_id": "tech-7",
+                                                       "reason": "sent twice", "request_id": "cancel/1"},
+                       True, "RX-G1 cancelled")
+    restarted = FakeCell()  # the master stops with RX-G1's two doses at their shelves
+    d = restarted.dispatcher(formulary, ledger)
+    d.resume()
+    answer_all(restarted, d)  # the shelves answer the doses sent again from their journals
+    final = restarted.statuses[-1]
+    assert (final.state, final.code) == (FAILED, "CANCELLED")
+    assert final.reason.startswith("cancelled by tech-7: sent twice; 2 of 3 doses dispensed; bowl ready")
