@@ -563,8 +563,8 @@ class Dispatcher:
             if self.confirm_bowl_exchange and goal.prescription_id not in self._bowls_begun:
                 self.ledger.bowl_begun(goal.cell, goal.prescription_id)
                 self._bowls_begun.add(goal.prescription_id)
-            self._tell_dispensing(goal)
             self.send_goal(goal)
+            self._tell_dispensing(goal)  # after the goal: the status is not on the dose's way
 
     def on_result(self, goal: Goal, result: DeviceResult) -> DoseRecord:
         """Record a device's answer to a goal and send the next goal of that queue. A late
