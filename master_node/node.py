@@ -489,12 +489,11 @@ class MasterNode(Node):
     def _cancel_prescription(self, request, response):
         def cancel():
             # Goals waiting here for their device's server have reached no device: withdrawn too.
-            unsent = [g for g in self._outbox if g.dose_id not in self._started]
+            unsent = [g for g in self._outbox
+                      if g.prescription_id == request.prescription_id and g.dose_id not in self._started]
             message = self.dispatcher.cancel(request.prescription_id, request.operator_id, request.reason, unsent)
-            self._outbox = [g for g in self._outbox
-                            if g.prescription_id != request.prescription_id or g.dose_id in self._started]
+            self._outbox = [g for g in self._outbox if g not in unsent]
             self.get_logger().warning(message)
-            self._publish_inventory()
             return message
         return self._operator_request("cancel", "cancellation", request, response, cancel)
 
