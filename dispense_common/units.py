@@ -8,14 +8,10 @@ says which, and every conversion takes it.
 """
 import unicodedata
 
-JIN_G = 500.0  # herb paper Table 2 footnote: 1 mace = 3.125 g, i.e. the 16-liang jin of 500 g
-LIANG_G = JIN_G / 16  # 31.25 g
-QIAN_G = LIANG_G / 10  # 3.125 g, herb paper Table 2 footnote
-FEN_G = QIAN_G / 10  # 0.3125 g
-LI_G = FEN_G / 10  # 0.03125 g
-
 METRIC_G = {"g": 1.0, "mg": 0.001, "kg": 1000.0}
 PER_JIN = {"jin": 1.0, "liang": 1 / 16, "qian": 1 / 160, "fen": 1 / 1600, "li": 1 / 16000}
+JIN_G = 500.0  # herb paper Table 2 footnote: 1 mace = 3.125 g, i.e. the 16-liang jin of 500 g
+QIAN_G = JIN_G * PER_JIN["qian"]  # 3.125 g, the herb paper's mace (its Yi Guan Jian in grams)
 
 _ALIASES = {
     "g": ("g", "gm", "gram", "grams", "克"),
