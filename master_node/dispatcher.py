@@ -248,16 +248,13 @@ class Dispatcher:
             queued = [g for g in self._queued() if g.prescription_id == prescription_id]
             for goal in queued:
                 self._queues[goal.queue].remove(goal)
-            withdrawn = [g for g in unsent if g.prescription_id == prescription_id
-                         and self._in_flight.get(g.queue) is not None and self._in_flight[g.queue].dose_id == g.dose_id]
+            withdrawn = [g for g in unsent if g.prescription_id == prescription_id and g in self._in_flight.values()]
             doomed = queued + withdrawn
             for goal in doomed:
-                if self.ledger.dose_state(goal.dose_id) == "planned":
-                    self.ledger.dispatch(goal.dose_id)
                 result = self.unsent_result(goal, order.cancelled)
                 if result.error_code == errors.DEVICE_FAULT:  # no device can have begun it
                     result = dataclasses.replace(result, error_code=errors.CANCELLED, cancelled=True)
-                self._take(goal, result)
+                self._give_up(goal, result)
             begun = sum(g.prescription_id == prescription_id for g in self._in_flight.values())
             if not doomed:
                 self._report(order)
@@ -331,6 +328,7 @@ class Dispatcher:
                     self._found_empty(record.container, record.dose_id)
             count = 0
             resumed = []
+            cancelled = self._cancellations()
             open_orders = [(rx["id"], self.ledger.doses(rx["id"]))
                            for state in ("in_progress", "accepted") for rx in self.ledger.prescriptions(state)]
             # The prescriptions a device has begun go first, in any state: a cell's bowl already
@@ -342,13 +340,14 @@ class Dispatcher:
                 unresolved = self.ledger.unresolved(pid)
                 self._sent_before_restart.update(g["dose_id"] for g in unresolved)
                 owed = [Goal(**g) for g in unresolved + self.ledger.pending(pid)]
-                order = self._orders[pid] = self._ledger_order(pid, doses, owed)
+                order = self._orders[pid] = self._ledger_order(pid, doses, owed, cancelled.get(pid, ""))
                 resumed.append((order, doses))
                 self._queue(owed)
                 count += len(owed)
             for pid in self._full_bowls.values():
                 if pid not in self._orders:  # finished before the restart
-                    self.publish_status(self._progress(self._ledger_order(pid, self.ledger.doses(pid), [])))
+                    self.publish_status(self._progress(self._ledger_order(pid, self.ledger.doses(pid), [],
+                                                                          cancelled.get(pid, ""))))
             for order, doses in resumed:
                 if self._owes(order.prescription_id):
                     self.publish_status(self._told_before_restart(order, doses))
@@ -359,8 +358,9 @@ class Dispatcher:
             self._pump()
             return count
 
-    def _ledger_order(self, pid: str, doses: list[dict], owed: list[Goal]) -> _Order:
-        """An order as the ledger holds it (owed: the goals it still owes), for a restarted master.
+    def _ledger_order(self, pid: str, doses: list[dict], owed: list[Goal], cancelled: str) -> _Order:
+        """An order as the ledger holds it (owed: the goals it still owes; cancelled: what its
+        cancellation said, see _cancellations), for a restarted master.
         Its failures are the ones the master counted (_account), in the order they came, so that
         its final status says what it said, or would have said, before the restart."""
         return _Order(pid, total=len(doses), done=sum(d["state"] in ("done", "failed") for d in doses),
@@ -368,17 +368,18 @@ class Dispatcher:
                               if r.outcome != OUTCOME_OK and not _dropped(r)],
                       cell=owed[0].cell if owed else self._cell_of(doses),
                       kind=self.ledger.prescription(pid)["received"].get("kind", ""),
-                      cancelled=self._cancellation(pid))
+                      cancelled=cancelled)
 
-    def _cancellation(self, pid: str) -> str:
-        """What an operator's cancellation of it said (cancel), from the operator requests the
-        ledger keeps with their answers: a dose its devices had begun may be answered only after
-        the restart, and its final status is still the cancellation's."""
-        for request in reversed(self.ledger.requests("cancel")):
+    def _cancellations(self) -> dict[str, str]:
+        """Per prescription, what an operator's cancellation of it said (cancel), from the
+        operator requests the ledger keeps with their answers: a dose its devices had begun may be
+        answered only after the restart, and its final status is still the cancellation's."""
+        found = {}
+        for request in self.ledger.requests("cancel"):
             fields = json.loads(request["received"])
-            if request["accepted"] and fields.get("prescription_id") == pid:
-                return f"cancelled by {fields['operator_id']}: {fields['reason']}"
-        return ""
+            if request["accepted"]:
+                found[fields["prescription_id"]] = f"cancelled by {fields['operator_id']}: {fields['reason']}"
+        return found
 
     def _told_before_restart(self, order: _Order, doses: list[dict]) -> StatusUpdate:
         """The last status of an order that still owes doses, as far as the ledger keeps it: its
@@ -534,9 +535,7 @@ class Dispatcher:
             while goals:
                 doomed.append((queue, goals.popleft()))
         for queue, goal in doomed:
-            if self.ledger.dose_state(goal.dose_id) == "planned":
-                self.ledger.dispatch(goal.dose_id)
-            self._take(goal, self.unsent_result(goal, self._out_of_service[queue]))
+            self._give_up(goal, self.unsent_result(goal, self._out_of_service[queue]))
         lines = self._lines()
         holders = {cell: line[0] for cell, line in lines.items()}
         for cell, line in lines.items():
@@ -573,6 +572,13 @@ class Dispatcher:
             record = self._take(goal, result)
             self._pump()
             return record
+
+    def _give_up(self, goal: Goal, result: DeviceResult) -> None:
+        """Record a goal that no device will answer (planned, or withdrawn before sending) as
+        `result`, without sending anything (_take)."""
+        if self.ledger.dose_state(goal.dose_id) == "planned":
+            self.ledger.dispatch(goal.dose_id)
+        self._take(goal, result)
 
     def _take(self, goal: Goal, result: DeviceResult) -> DoseRecord:
         """Record an answer and account for it, without sending anything: a caller recording
