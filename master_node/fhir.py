@@ -50,14 +50,17 @@ import math
 from collections.abc import Callable, Iterable
 from typing import Any, NoReturn
 
+from dispense_common.units import METRIC_G
+
 FORMULARY_SYSTEM = "urn:tcm-dispensing-cell:formulary"
 KIND_SYSTEM = "urn:tcm-dispensing-cell:kind"
 DOSES_EXTENSION = "urn:tcm-dispensing-cell:fhir:doses"
 FORMULA_EXTENSION = "urn:tcm-dispensing-cell:fhir:formula"
 UCUM = "http://unitsofmeasure.org"
-# The UCUM mass codes the cell weighs in. UCUM codes are case-sensitive: "G" is the gauss and
-# "MG" nothing at all, so a code is taken only as written here.
-UCUM_MASS = ("g", "mg", "kg")
+# The UCUM mass codes the cell weighs in: its metric units, whose UCUM codes are their names.
+# UCUM codes are case-sensitive ("G" is the gauss, "MG" nothing at all), so a code is taken only
+# as written here.
+UCUM_MASS = tuple(METRIC_G)
 
 ACCEPTED_STATUS = ("active",)
 ACCEPTED_INTENT = ("order",)
