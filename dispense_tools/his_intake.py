@@ -16,9 +16,10 @@ and a POST gets 503, since /prescriptions keeps nothing for a late subscriber.
 The mapping is master_node.fhir's. Medicines, amounts and stock are checked by the master, as
 for every prescription. The one check made here is one the master cannot make: a medication
 whose formulary code, text and displays name different medicines (by the names in the
-formulary's data files, `data_dir`) is refused, since the master would see only the code. A
-202 means "handed to the master", whose verdict is on /prescription_status. With `signing_key` set, the intake signs what it publishes as `signer`:
-the folder's permissions and the loopback-only socket are the boundary it vouches for.
+formulary's data files, `data_dir`) is refused, since the master would see only the code. A 202
+means "handed to the master", whose verdict is on /prescription_status. With `signing_key` set,
+the intake signs what it publishes as `signer`: the folder's permissions and the loopback-only
+socket are the boundary it vouches for.
 
     python -m dispense_tools.his_intake --ros-args -p watch_dir:=runs/his_inbox -p http_port:=8089
     python -m dispense_tools.his_intake --check examples/fhir/*.json   # no ROS: show the mapping
