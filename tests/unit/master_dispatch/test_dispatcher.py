@@ -167,7 +167,7 @@ def test_a_queued_prescription_is_told_its_place_and_is_in_progress_once_its_fir
         d.submit({**GRANULES, "id": pid, "doses": 1})
 
     def told(pid):
-        return [s for s in cell.statuses if s.prescription_id == pid][-1]
+        return latest(cell.statuses)[pid]
     sent = told("RX-G1")
     assert (sent.state, sent.done, sent.cell) == (IN_PROGRESS, 0, "powder"), "dispensed, yet said accepted"
     # After its acceptance's warnings (the doses are above the usual), which stay.
@@ -649,7 +649,7 @@ def test_a_cancelled_prescription_finishes_what_its_devices_began_and_dispenses_
         d.cancel("RX-G1", "tech-7", "again")
     for goal in begun.values():  # the spoons that were filling pour as usual
         d.on_result(goal, DeviceResult(errors.OK, measured_g=goal.target_g, device=f"/{goal.queue}"))
-    final = [s for s in cell.statuses if s.prescription_id == "RX-G1"][-1]
+    final = latest(cell.statuses)["RX-G1"]
     assert (final.state, final.code, final.done, final.total) == (FAILED, "CANCELLED", 3, 3)
     assert final.reason.startswith("cancelled by tech-7: sent twice: see RX-G0; 2 of 3 doses dispensed; bowl ready")
     assert [r.outcome for r in ledger.records("RX-G1")].count(OUTCOME_OK) == 2
@@ -669,7 +669,7 @@ def test_a_prescription_cancelled_before_it_began_ends_at_once_and_takes_no_bowl
     d.submit({**GRANULES, "doses": 1})
     d.submit({**GRANULES, "id": "RX-G2", "doses": 1})  # queued behind RX-G1
     d.cancel("RX-G2", "tech-7", "the prescriber changed it")
-    final = [s for s in cell.statuses if s.prescription_id == "RX-G2"][-1]
+    final = latest(cell.statuses)["RX-G2"]
     assert (final.state, final.code) == (FAILED, "CANCELLED") and "0 of 3 doses dispensed" in final.reason
     assert "bowl ready" not in final.reason and all(r.measured_g == 0 for r in ledger.records("RX-G2"))
     # Its stock is no longer promised: only RX-G1's 1.0 g of Chinese Angelica is.
