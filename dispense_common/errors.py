@@ -26,6 +26,7 @@ TAG_UNREADABLE = 31
 TAG_MISMATCH = 32
 GRASP_FAILED = 33
 CANCELLED = 40
+EXPIRED = 41  # the master's: the container's lot is past its expiry date
 DEVICE_FAULT = 50  # the device node is out of service (as the actions' DEVICE_FAULT)
 INTERNAL = 99
 
@@ -52,6 +53,7 @@ ERROR_TEXT = {
     TAG_MISMATCH: "container tag does not match",
     GRASP_FAILED: "claw grasped nothing",
     CANCELLED: "cancelled",
+    EXPIRED: "the container's lot is past its expiry date",
     DEVICE_FAULT: "device out of service",
     INTERNAL: "internal error",
 }

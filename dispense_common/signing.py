@@ -60,8 +60,8 @@ SCHEMAS: dict[str, dict] = {
     "prescription": {"id": str, "prescriber": str, "source": str, "patient": str,
                      "formula": str, "kind": str, "items": [_ITEM], "doses": int,
                      "notes": str, "overrides": [str], "signer": str},
-    "refill": {"container": str, "medicine_code": str, "grams": float, "lot": str,
-               "operator_id": str, "request_id": str},
+    "refill": {"container": str, "medicine_code": str, "grams": float, "lot": str, "expires": str,
+               "emptied": bool, "operator_id": str, "request_id": str},
     "calibrate": {"calibration": _CALIBRATION, "operator_id": str, "request_id": str},
     "exchange_bowl": {"cell": str, "prescription_id": str, "operator_id": str, "request_id": str},
     "cancel": {"prescription_id": str, "operator_id": str, "reason": str, "request_id": str},
@@ -124,6 +124,12 @@ def _encode(value: Any, schema: Any, where: str) -> Any:
             return ""
         if not isinstance(value, str):
             raise EncodingError(f"{where} must be text, not {type(value).__name__}")
+        return value
+    if schema is bool:
+        if value is _MISSING:
+            return False
+        if not isinstance(value, bool):
+            raise EncodingError(f"{where} must be true or false, not {type(value).__name__}")
         return value
     if value is _MISSING:
         value = schema(0)

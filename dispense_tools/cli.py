@@ -3,7 +3,8 @@
     dispense submit FILE.yaml [--sign KEY --signer ID] [--watch]
     dispense watch [PRESCRIPTION_ID]
     dispense inventory [MEDICINE]
-    dispense refill CONTAINER GRAMS --lot LOT --operator ID [--medicine CODE] [--sign KEY]
+    dispense refill CONTAINER GRAMS --lot LOT --expires YYYY-MM-DD --operator ID [--emptied]
+                    [--medicine CODE] [--sign KEY]
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
@@ -337,11 +338,17 @@ def cmd_inventory(args) -> int:
         raise CliError(f"no container holds {args.medicine!r}" if args.medicine else
                        "the master lists no containers")
     rows = [[i.container, i.kind, f"{i.medicine} ({i.medicine_code})", f"{i.grams:.1f}",
-             f"{i.low_threshold_g:.1f}", i.lot, i.tag, "LOW" if i.low else ""] for i in items]
-    print("\n".join(table(["container", "kind", "medicine", "grams", "low at", "lot", "tag", "stock"], rows)))
-    low = sum(i.low for i in items)
+             f"{i.low_threshold_g:.1f}", i.lot, i.expires or "not recorded", i.tag,
+             " ".join(word for word, on in (("LOW", i.low), ("EXPIRED", i.expired)) if on)] for i in items]
+    print("\n".join(table(["container", "kind", "medicine", "grams", "low at", "lot", "expires", "tag", "stock"],
+                          rows)))
+    low, expired = sum(i.low for i in items), sum(i.expired for i in items)
     if low:
-        print(f"{low} container(s) low: refill with `dispense refill CONTAINER GRAMS --lot LOT --operator ID`")
+        print(f"{low} container(s) low: refill with `dispense refill CONTAINER GRAMS --lot LOT --expires "
+              "YYYY-MM-DD --operator ID`")
+    if expired:
+        print(f"{expired} container(s) past their lot's expiry date, dispensed from no more: empty and refill "
+              "with `dispense refill CONTAINER GRAMS --lot LOT --expires YYYY-MM-DD --operator ID --emptied`")
     return EXIT_OK
 
 
@@ -368,7 +375,8 @@ def cmd_refill(args) -> int:
     from dispense_msgs.srv import Refill
 
     response = _operator_request(Refill, "refill", "refill", args, container=args.container,
-                                 medicine_code=args.medicine or "", grams=args.grams, lot=args.lot)
+                                 medicine_code=args.medicine or "", grams=args.grams, lot=args.lot,
+                                 expires=args.expires, emptied=args.emptied)
     item = response.item
     print(f"{response.message}; {item.container} now holds {item.grams:.1f} g of {item.medicine}")
     return EXIT_OK
@@ -567,6 +575,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("container", help="e.g. shelf_1/slot_3 or drawer_2")
     p.add_argument("grams", type=float)
     p.add_argument("--lot", required=True, help="stock lot poured in")
+    p.add_argument("--expires", required=True, metavar="YYYY-MM-DD", help="the lot's expiry date, from its label")
+    p.add_argument("--emptied", action="store_true",
+                   help="the container was emptied first (an expired or spoilt lot taken out): what it held "
+                        "is written off")
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--medicine", metavar="CODE", help="medicine code; must match the container's")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")

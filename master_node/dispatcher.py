@@ -558,12 +558,27 @@ class Dispatcher:
                 self.ledger.dispatch(goal.dose_id)
             elif self.ledger.dose_state(goal.dose_id) != "dispatched":
                 continue  # finished already
+            if self._out_of_date(goal):
+                self._pump()  # its prescription's end may hand the cell to the next one
+                return
             self._in_flight[queue] = goal
             if self.confirm_bowl_exchange and goal.prescription_id not in self._bowls_begun:
                 self.ledger.bowl_begun(goal.cell, goal.prescription_id)
                 self._bowls_begun.add(goal.prescription_id)
             self.send_goal(goal)
             self._tell_dispensing(goal)  # after the goal: the status is not on the dose's way
+
+    def _out_of_date(self, goal: Goal) -> bool:
+        """A dose about to be sent whose container's lot expired since its prescription was
+        accepted (it waited past midnight in a queue) is recorded as not dispensed, begun
+        prescription or not: nothing past its expiry date is dispensed. One sent before a restart
+        goes on: its device may have weighed it, and answers from its journal."""
+        box, today = self.formulary.container(goal.container), self.formulary.today()
+        if goal.dose_id in self._sent_before_restart or not box.expired(today):
+            return False
+        self._give_up(goal, DeviceResult(errors.EXPIRED, f"not dispensed: {box.expiry_text(today)}; "
+                                         "empty it and refill it from an unexpired lot", device=""))
+        return True
 
     def on_result(self, goal: Goal, result: DeviceResult) -> DoseRecord:
         """Record a device's answer to a goal and send the next goal of that queue. A late
@@ -622,8 +637,8 @@ class Dispatcher:
                 self._out_of_service[queue] = reason
                 self._pump()
 
-    def refill(self, container: str, grams: float, lot: str, operator: str,
-               medicine_code: str | None = None):
+    def refill(self, container: str, grams: float, lot: str, operator: str, expires: str,
+               medicine_code: str | None = None, emptied: bool = False):
         """An operator's refill (Formulary.refill), refused while a device is dispensing from
         the container: its dose is recorded with the lot the container holds when the dose ends,
         and a refill poured in meanwhile would name the new lot for powder of the old."""
@@ -632,7 +647,8 @@ class Dispatcher:
             if busy:
                 raise FormularyError(f"{container} is being dispensed from (dose {busy[0]}); "
                                      "refill it once that dose is done")
-            return self.formulary.refill(container, grams, lot, operator, medicine_code=medicine_code)
+            return self.formulary.refill(container, grams, lot, operator, expires, medicine_code=medicine_code,
+                                         emptied=emptied)
 
     def queue_busy(self, queue: str) -> bool:
         with self._lock:

@@ -16,6 +16,7 @@ recorded and checked against the rules as what it no longer is. The refusal name
 `Formulary.reassign` records such a change deliberately.
 """
 import dataclasses
+import datetime
 import difflib
 import json
 import math
@@ -109,10 +110,22 @@ class Container:
     low_threshold_g: float
     lot: str
     hsv: tuple | None  # herb drawers: ((lo, hi), ...) HSV boxes for the vision
+    # The earliest expiry date (YYYY-MM-DD) of the lots it holds that have one recorded, "" when
+    # none has (a container seeded by a cell file without one); Formulary.refill keeps it.
+    expires: str = ""
 
     @property
     def low(self) -> bool:
         return self.stock_g <= self.low_threshold_g
+
+    def expired(self, today: datetime.date) -> bool:
+        """A lot may be dispensed through its expiry date, not after it."""
+        return bool(self.expires) and today.isoformat() > self.expires
+
+    def expiry_text(self, today: datetime.date) -> str:
+        """'shelf_1/slot_3 (GP-S1-3) holds lot L-3, which expires on 2027-01-05', for messages."""
+        verb = "expired" if self.expired(today) else "expires"
+        return f"{self.id} ({self.tag}) holds lot {self.lot}, which {verb} on {self.expires}"
 
     @property
     def queue(self) -> str:
@@ -141,6 +154,7 @@ class Policy:
     combination_level: str
     override_level: str
     jin_g: float  # grams in the jin that the traditional units (liang, qian, ...) are parts of
+    expiry_warning_days: int  # a prescription from a lot this near its expiry date is warned of it
 
 
 def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
@@ -160,7 +174,10 @@ def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
         combination_level=doc["toxic"]["combination_level"],
         override_level=doc["toxic"]["override_level"],
         jin_g=float(doc["units"]["jin_g"]),
+        expiry_warning_days=int(doc["lots"]["expiry_warning_days"]),
     )
+    if policy.expiry_warning_days < 0:
+        raise FormularyError("policy.yaml: lots.expiry_warning_days must not be negative")
     if not 400 <= policy.jin_g <= 700:  # the jins in use: 500 g, 600 g (Taiwan), 604.79 g (Hong Kong)
         raise FormularyError(f"policy.yaml: a jin of {policy.jin_g:g} g is no jin in use (500, 600 or 604.79 g)")
     for level in (policy.combination_level, policy.override_level):
@@ -186,12 +203,12 @@ CREATE TABLE IF NOT EXISTS containers (
     id TEXT PRIMARY KEY, cell TEXT NOT NULL, form TEXT NOT NULL, medicine_code TEXT NOT NULL,
     tag TEXT NOT NULL, shelf INTEGER, slot INTEGER, capacity_g REAL NOT NULL,
     stock_g REAL NOT NULL, low_threshold_g REAL NOT NULL, lot TEXT NOT NULL, hsv TEXT,
-    retired REAL
+    retired REAL, expires TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS stock_moves (
     id INTEGER PRIMARY KEY AUTOINCREMENT, container TEXT NOT NULL REFERENCES containers(id),
     kind TEXT NOT NULL, grams REAL NOT NULL, stock_after REAL NOT NULL, lot TEXT NOT NULL,
-    operator TEXT NOT NULL, dose_id TEXT UNIQUE, time REAL NOT NULL
+    operator TEXT NOT NULL, dose_id TEXT UNIQUE, time REAL NOT NULL, expires TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS container_changes (
     id INTEGER PRIMARY KEY AUTOINCREMENT, container TEXT NOT NULL REFERENCES containers(id),
@@ -318,15 +335,19 @@ class Formulary:
             if self._db.execute("SELECT 1 FROM stock_moves WHERE dose_id = ?", (dose_id,)).fetchone():
                 return self.stock(container_id)
             left = max(0.0, self.stock(container_id) - grams)
-            self._move(container_id, "dispense", grams, left, self.container(container_id).lot,
-                       "", dose_id)
+            self._move(self.container(container_id), "dispense", grams, left, "", dose_id)
         return left
 
-    def refill(self, container_id: str, grams: float, lot: str, operator: str,
-               medicine_code: str | None = None) -> Container:
-        """Add stock from a lot; records lot, grams, operator and time. Powder poured on top of
-        what is left mixes with it, so until the container has been emptied its lot names every
-        lot it may hold ("LOT-1, LOT-2"), and so do the records of the doses taken from it."""
+    def refill(self, container_id: str, grams: float, lot: str, operator: str, expires: str,
+               medicine_code: str | None = None, emptied: bool = False) -> Container:
+        """Add stock from a lot; records lot, its expiry date (YYYY-MM-DD, from its label), grams,
+        operator and time. Powder poured on top of what is left mixes with it, so until the
+        container has been emptied its lot names every lot it may hold ("LOT-1, LOT-2"), and so do
+        the records of the doses taken from it, and it expires with the earliest of them.
+
+        `emptied`: the operator emptied the container before pouring (to take out an expired or
+        spoilt lot), so what the book says it held is written off (a stock move of kind
+        "discard") and only the new lot is in it. A lot past its expiry date is refused."""
         with transaction(self._db):
             box = self.container(container_id)
             if self._retired(container_id):
@@ -340,26 +361,39 @@ class Formulary:
             if LOT_SEPARATOR in lot:
                 raise FormularyError(f"{container_id}: lot {lot!r} contains {LOT_SEPARATOR!r}, which "
                                      "separates the lots a container holds")
-            after = box.stock_g + grams
-            if after > box.capacity_g + 1e-9:
+            expires = parse_expiry(expires, f"{container_id}: lot {lot!r}")
+            if expires < self.today().isoformat():
+                raise FormularyError(f"{container_id}: lot {lot} expired on {expires}; it may not go "
+                                     "into the cell")
+            kept = 0.0 if emptied else box.stock_g
+            if kept + grams > box.capacity_g + 1e-9:
                 raise FormularyError(
-                    f"{container_id}: {grams:g} g on top of {box.stock_g:g} g exceeds its "
+                    f"{container_id}: {grams:g} g on top of {kept:g} g exceeds its "
                     f"{box.capacity_g:g} g capacity")
+            if emptied and box.stock_g > 0.0:
+                self._move(box, "discard", box.stock_g, 0.0, operator, None)
+                box = dataclasses.replace(box, stock_g=0.0)
+            after = box.stock_g + grams
             held = [] if box.stock_g <= 0.0 else box.lot.split(LOT_SEPARATOR)
             lots = held if lot in held else held + [lot]
-            self._db.execute("UPDATE containers SET lot = ? WHERE id = ?",
-                             (LOT_SEPARATOR.join(lots), container_id))
-            self._move(container_id, "refill", grams, after, lot, operator, None)
+            dates = [expires] + ([box.expires] if held and box.expires else [])
+            self._db.execute("UPDATE containers SET lot = ?, expires = ? WHERE id = ?",
+                             (LOT_SEPARATOR.join(lots), min(dates), container_id))
+            self._move(dataclasses.replace(box, lot=lot, expires=expires), "refill", grams, after, operator, None)
         return self.container(container_id)
 
     def refills(self, container_id: str | None = None) -> list[dict]:
-        query = ("SELECT container, grams, stock_after, lot, operator, time FROM stock_moves"
+        query = ("SELECT container, grams, stock_after, lot, expires, operator, time FROM stock_moves"
                  " WHERE kind = 'refill'")
         args = ()
         if container_id is not None:
             query += " AND container = ?"
             args = (container_id,)
         return [dict(r) for r in self._db.execute(query + " ORDER BY id", args)]
+
+    def today(self) -> datetime.date:
+        """The pharmacy's date, by the formulary's clock (the day a lot's expiry is judged by)."""
+        return datetime.date.fromtimestamp(self._clock())
 
     def low_stock(self) -> list[Container]:
         return [_container_from_row(r) for r in self._db.execute(
@@ -396,17 +430,23 @@ class Formulary:
 
     # --- internals -----------------------------------------------------------------------
 
-    def _move(self, container_id, kind, grams, after, lot, operator, dose_id) -> None:
-        self._db.execute("UPDATE containers SET stock_g = ? WHERE id = ?", (after, container_id))
+    def _move(self, box: Container, kind, grams, after, operator, dose_id) -> None:
+        """Set the stock of `box` to `after` and record the move of its lot (and expiry)."""
+        self._db.execute("UPDATE containers SET stock_g = ? WHERE id = ?", (after, box.id))
         self._db.execute(
             "INSERT INTO stock_moves (container, kind, grams, stock_after, lot, operator, dose_id,"
-            " time) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-            (container_id, kind, grams, after, lot, operator, dose_id, self._clock()))
+            " time, expires) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (box.id, kind, grams, after, box.lot, operator, dose_id, self._clock(), box.expires))
 
     def _migrate(self) -> None:
         """Bring a database of an earlier version to this schema, keeping what it holds."""
-        if "retired" not in {r["name"] for r in self._db.execute("PRAGMA table_info(containers)")}:
+        columns = {r["name"] for r in self._db.execute("PRAGMA table_info(containers)")}
+        if "retired" not in columns:
             self._db.execute("ALTER TABLE containers ADD COLUMN retired REAL")
+        if "expires" not in columns:  # lots recorded before expiry dates were: none known
+            self._db.execute("ALTER TABLE containers ADD COLUMN expires TEXT NOT NULL DEFAULT ''")
+        if "expires" not in {r["name"] for r in self._db.execute("PRAGMA table_info(stock_moves)")}:
+            self._db.execute("ALTER TABLE stock_moves ADD COLUMN expires TEXT NOT NULL DEFAULT ''")
         keys = [r["name"] for r in self._db.execute("PRAGMA table_info(claw_calibrations)") if r["pk"]]
         if keys == ["herb_code"]:
             # One row per herb: each row is kept under the method it was stored for (its
@@ -468,7 +508,7 @@ class Formulary:
             if row["retired"] is not None:
                 raise FormularyError(f"{container_id} was retired on {_when(row['retired'])} already")
             self._db.execute("UPDATE containers SET retired = ? WHERE id = ?", (self._clock(), container_id))
-            self._move(container_id, "retire", was.stock_g, 0.0, was.lot, operator, None)
+            self._move(was, "retire", was.stock_g, 0.0, operator, None)
             change = f"{container_id} retired ({_describe(was)}, {was.stock_g:g} g of lot {was.lot})"
         else:
             if row["retired"] is None and not _differences(box, was):
@@ -477,16 +517,17 @@ class Formulary:
             # The same medicine still in it (a new tag, another capacity): what is left of it is
             # the database's record, not the file's seed figure.
             if row["retired"] is None and box.medicine_code == was.medicine_code:
-                box = dataclasses.replace(box, stock_g=was.stock_g, lot=was.lot)
+                box = dataclasses.replace(box, stock_g=was.stock_g, lot=was.lot, expires=was.expires)
             if box.stock_g > box.capacity_g:
                 raise FormularyError(f"{container_id} holds {box.stock_g:g} g by the database, more than the "
                                      f"{box.capacity_g:g} g {source} gives it")
             self._db.execute(
                 "UPDATE containers SET cell = ?, form = ?, medicine_code = ?, tag = ?, shelf = ?,"
-                " slot = ?, capacity_g = ?, low_threshold_g = ?, lot = ?, hsv = ?, retired = NULL"
-                " WHERE id = ?", (box.cell, box.form, box.medicine_code, box.tag, box.shelf, box.slot,
-                                  box.capacity_g, box.low_threshold_g, box.lot, _hsv_json(box), container_id))
-            self._move(container_id, "reassign", box.stock_g, box.stock_g, box.lot, operator, None)
+                " slot = ?, capacity_g = ?, low_threshold_g = ?, lot = ?, hsv = ?, retired = NULL,"
+                " expires = ? WHERE id = ?", (box.cell, box.form, box.medicine_code, box.tag, box.shelf,
+                                              box.slot, box.capacity_g, box.low_threshold_g, box.lot,
+                                              _hsv_json(box), box.expires, container_id))
+            self._move(box, "reassign", box.stock_g, box.stock_g, operator, None)
             change = (f"{container_id}: {_describe(was)}, {was.stock_g:g} g -> {_describe(box)}, "
                       f"{box.stock_g:g} g of lot {box.lot} ({source})")
         self._db.execute(
@@ -503,10 +544,10 @@ class Formulary:
     def _insert(self, box: Container) -> None:
         self._db.execute(
             "INSERT INTO containers (id, cell, form, medicine_code, tag, shelf, slot,"
-            " capacity_g, stock_g, low_threshold_g, lot, hsv) VALUES"
-            " (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            " capacity_g, stock_g, low_threshold_g, lot, hsv, expires) VALUES"
+            " (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (box.id, box.cell, box.form, box.medicine_code, box.tag, box.shelf, box.slot,
-             box.capacity_g, box.stock_g, box.low_threshold_g, box.lot, _hsv_json(box)))
+             box.capacity_g, box.stock_g, box.low_threshold_g, box.lot, _hsv_json(box), box.expires))
 
     def _check_containers(self) -> None:
         tags = set()
@@ -633,7 +674,8 @@ def _container(entry, container_id, cell, form, shelf, slot, hsv) -> Container:
     box = Container(id=container_id, cell=cell, form=form, medicine_code=entry["medicine"],
                     tag=entry["tag"], shelf=shelf, slot=slot,
                     capacity_g=float(entry["capacity_g"]), stock_g=float(entry["stock_g"]),
-                    low_threshold_g=float(entry["low_threshold_g"]), lot=entry["lot"], hsv=hsv)
+                    low_threshold_g=float(entry["low_threshold_g"]), lot=entry["lot"], hsv=hsv,
+                    expires=parse_expiry(str(entry["expires"]), container_id) if "expires" in entry else "")
     if not 0 <= box.stock_g <= box.capacity_g:
         raise FormularyError(f"{container_id}: stock {box.stock_g} g outside 0..{box.capacity_g} g")
     return box
@@ -645,4 +687,12 @@ def _container_from_row(row) -> Container:
         id=row["id"], cell=row["cell"], form=row["form"], medicine_code=row["medicine_code"],
         tag=row["tag"], shelf=row["shelf"], slot=row["slot"], capacity_g=row["capacity_g"],
         stock_g=row["stock_g"], low_threshold_g=row["low_threshold_g"], lot=row["lot"],
-        hsv=tuple((tuple(lo), tuple(hi)) for lo, hi in hsv) if hsv else None)
+        hsv=tuple((tuple(lo), tuple(hi)) for lo, hi in hsv) if hsv else None, expires=row["expires"])
+
+
+def parse_expiry(text: str, what: str) -> str:
+    """A lot's expiry date as YYYY-MM-DD; raises FormularyError naming `what` for anything else."""
+    try:
+        return datetime.date.fromisoformat(text.strip()).isoformat()
+    except ValueError:
+        raise FormularyError(f"{what}: expiry date {text[:40]!r} is not a date as YYYY-MM-DD") from None

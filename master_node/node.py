@@ -52,12 +52,14 @@ SERVER_GONE_S = 1.0
 
 
 def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog, queues,
-                  accepted: int, rejected: int, absent: frozenset = frozenset()) -> diagnostics.Status:
+                  accepted: int, rejected: int, absent: frozenset = frozenset(),
+                  expired: tuple = ()) -> diagnostics.Status:
     """The master's diagnostic status: WARN while authentication is off, with its order book
     (backlog) per device queue and the prescriptions accepted and rejected since it started.
     `absent` are the queues whose device's action server is not on the graph: ERROR while one of
     them has a dose in flight (a device that died mid-dose; its prescription waits for it), WARN
-    while doses for one of them wait."""
+    while doses for one of them wait. `expired`: the containers whose lot is past its expiry
+    date, WARN while there is one (nothing is dispensed from it)."""
     in_progress = f"{backlog.in_progress} prescription(s) in progress"
     stuck = sorted(q for q in backlog.in_flight if q in absent)
     unserved = sorted(q for q in absent if backlog.waiting.get(q))
@@ -67,6 +69,9 @@ def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog,
             "recorded once the device is back (restart it)")
     elif unserved:
         level, message = diagnostics.WARN, f"doses wait for {', '.join(unserved)}, whose device is not on the graph"
+    elif expired:
+        level, message = diagnostics.WARN, (f"lot past its expiry date in {', '.join(expired)}: nothing is "
+                                            "dispensed from it until it is emptied and refilled")
     elif require_signatures:
         level, message = diagnostics.OK, f"authentication on; {in_progress}"
     else:
@@ -87,6 +92,7 @@ def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog,
             value += "; its device is not on the graph"
         values[f"queue {queue}"] = value
     values["offline cells"] = ", ".join(backlog.offline_cells) or "none"
+    values["expired lots"] = ", ".join(expired) or "none"
     values["bowls and packets to take away"] = ", ".join(f"{cell}: {pid}" for cell, pid in sorted(backlog.bowls_waiting.items())) \
         or "none"
     return diagnostics.Status(level, message, values)
@@ -402,13 +408,13 @@ class MasterNode(Node):
             if found is None:
                 return None
             code = found.code
-        items = []
+        items, today = [], self.formulary.today()
         for c in self.formulary.containers(medicine_code=code):
             items.append(InventoryItem(
                 container=c.id, kind="gallipot" if c.shelf is not None else "drawer",
                 medicine_code=c.medicine_code, medicine=self.formulary.medicine(c.medicine_code).label,
-                tag=c.tag, lot=c.lot, grams=float(c.stock_g), low_threshold_g=float(c.low_threshold_g),
-                low=bool(c.low)))
+                tag=c.tag, lot=c.lot, expires=c.expires, expired=c.expired(today), grams=float(c.stock_g),
+                low_threshold_g=float(c.low_threshold_g), low=bool(c.low)))
         return items
 
     def _publish_inventory(self):
@@ -418,8 +424,10 @@ class MasterNode(Node):
 
     def _diagnostic_status(self) -> diagnostics.Status:
         absent = frozenset(q for q, client in self._device_clients.items() if not client.server_is_ready())
+        today = self.formulary.today()
+        expired = tuple(c.id for c in self.formulary.containers() if c.expired(today))
         return master_status(self._signatures_required, self._trusted_keys, self.dispatcher.backlog(),
-                             self._device_clients, self._accepted, self._rejected, absent)
+                             self._device_clients, self._accepted, self._rejected, absent, expired)
 
     def _stock_low(self, container: str, grams: float):
         self.get_logger().warning(f"stock low in {container}: {grams:.1f} g left; refill it")
@@ -472,9 +480,12 @@ class MasterNode(Node):
     def _refill(self, request, response):
         def refill():
             self.dispatcher.refill(request.container, request.grams, request.lot, request.operator_id,
-                                   medicine_code=request.medicine_code or None)
+                                   request.expires, medicine_code=request.medicine_code or None,
+                                   emptied=request.emptied)
             response.item = [i for i in self._inventory_items() if i.container == request.container][0]
-            return f"{request.container}: +{request.grams:.1f} g of lot {request.lot}"
+            emptied = "emptied, then " if request.emptied else ""
+            return (f"{request.container}: {emptied}+{request.grams:.1f} g of lot {request.lot} "
+                    f"(expires {request.expires})")
         self._operator_request("refill", "refill", request, response, refill, (FormularyError, ValueError, KeyError))
         self._publish_inventory()
         return response

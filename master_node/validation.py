@@ -6,6 +6,7 @@ or `Rejected`, with machine codes and reasons that name the item or rule. It nev
 bad input.
 """
 import dataclasses
+import datetime
 import math
 from collections.abc import Mapping
 from typing import Any, Callable
@@ -219,7 +220,7 @@ def validate(raw: Any, formulary: Formulary, is_known: Callable[[str], bool] | N
     if problems:
         return Rejected(rx.id, problems, findings.warnings)
     return Accepted(rx, rx.kind, rx.dose_count, items, sum(i.total_g for i in items),
-                    findings.warnings, findings.overrides_used)
+                    findings.warnings + _expiring(items, formulary), findings.overrides_used)
 
 
 def _best_id(raw: Any) -> str:
@@ -321,8 +322,12 @@ def _take_from_stock(lines: list[safety.Line], rx: Prescription, formulary: Form
     """The containers of the one cell that weighs the whole prescription: of the online cells
     that hold every item in stock, the least loaded (by name on a tie). If none can,
     the problems of the cell that came closest."""
+    today = formulary.today()
     boxes = {line.index: formulary.containers(line.medicine.code, rx.kind) for line in lines}
-    missing = [_not_available(line, rx, formulary) for line in lines if not boxes[line.index]]
+    expired = {index: [b for b in found if b.expired(today)] for index, found in boxes.items()}
+    boxes = {index: [b for b in found if not b.expired(today)] for index, found in boxes.items()}
+    missing = [_out_of_date(line, expired[line.index], today) if expired[line.index]
+               else _not_available(line, rx, formulary) for line in lines if not boxes[line.index]]
     present = [line for line in lines if boxes[line.index]]
     if not present:
         return [], missing
@@ -340,6 +345,26 @@ def _take_from_stock(lines: list[safety.Line], rx: Prescription, formulary: Form
         return items, missing
     _, _, problems = min(tries, key=lambda t: len(t[2]))
     return [], missing + problems
+
+
+def _out_of_date(line: safety.Line, expired: list[Container], today: datetime.date) -> Problem:
+    """Every container that holds the item holds a lot past its expiry date."""
+    held = "; ".join(b.expiry_text(today) for b in expired)
+    return Problem(safety.EXPIRED, f"{line.describe()}: {held}: empty it and refill it from an unexpired lot "
+                                   "(dispense refill ... --emptied)", line.written)
+
+
+def _expiring(items: list[AcceptedItem], formulary: Formulary) -> list[str]:
+    """Warnings for the containers chosen whose lot expires within the policy's warning days."""
+    today, days = formulary.today(), formulary.policy.expiry_warning_days
+    last = (today + datetime.timedelta(days=days)).isoformat()
+    boxes = {item.container.id: item.container for item in items if item.container.expires}
+    return [f"{box.expiry_text(today)}, {_in_days((datetime.date.fromisoformat(box.expires) - today).days)}: "
+            "replace the lot before then" for box in boxes.values() if box.expires <= last]
+
+
+def _in_days(days: int) -> str:
+    return {0: "today", 1: "tomorrow"}.get(days, f"in {days} days")
 
 
 def _not_available(line: safety.Line, rx: Prescription, formulary: Formulary) -> Problem:

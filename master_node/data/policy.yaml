@@ -57,3 +57,10 @@ units:
   # same words weigh more: Hong Kong 604.79 g (Weights and Measures Ordinance, Cap. 68: 1 catty
   # = 0.60478982 kg, so 1 tael = 37.80 g and 1 mace = 3.780 g), Taiwan 600 g (1 台兩 = 37.5 g).
   jin_g: 500
+
+lots:
+  # A prescription accepted from a container whose lot expires within this many days is told
+  # so (a warning), so that the lot is replaced before it runs out of date; after its expiry
+  # date nothing is dispensed from it (GSP: medicines past their expiry date are not dispensed).
+  # Assumption: 30 days, about the time a gallipot's 500 g lasts at the example cell's use.
+  expiry_warning_days: 30

@@ -28,9 +28,10 @@ STEP_S = 0.05
 PHASES = ("moving", "checking tag", "extending", "discharging", "pouring")
 STOCK = [
     InventoryItem(container="shelf_1/slot_1", kind="gallipot", medicine_code="HQ", medicine="Astragalus",
-                  tag="TAG-1", lot="L-100", grams=412.5, low_threshold_g=50.0, low=False),
+                  tag="TAG-1", lot="L-100", expires="2027-06-30", grams=412.5, low_threshold_g=50.0, low=False),
     InventoryItem(container="shelf_1/slot_2", kind="gallipot", medicine_code="GC", medicine="Licorice",
-                  tag="TAG-2", lot="L-101", grams=31.0, low_threshold_g=50.0, low=True),
+                  tag="TAG-2", lot="L-101", expires="2026-11-30", expired=True, grams=31.0, low_threshold_g=50.0,
+                  low=True),
     InventoryItem(container="drawer_1", kind="drawer", medicine_code="SS", medicine="Radix Glehniae",
                   tag="TAG-3", lot="L-102", grams=800.0, low_threshold_g=100.0, low=False),
 ]

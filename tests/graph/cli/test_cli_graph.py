@@ -61,28 +61,31 @@ def rx_file(tmp_path, rx_id: str, doses: int = 1) -> str:
     return str(path)
 
 
-def test_inventory_lists_the_stock_and_marks_the_low_container(master):
+def test_inventory_lists_the_stock_and_marks_the_low_and_the_expired_container(master):
     result = dispense(master, "inventory")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert lines[0].split() == ["container", "kind", "medicine", "grams", "low", "at", "lot", "tag", "stock"]
+    assert lines[0].split() == ["container", "kind", "medicine", "grams", "low", "at", "lot", "expires", "tag",
+                                "stock"]
     rows = {line.split()[0]: line for line in lines[2:5]}
     assert set(rows) == {"shelf_1/slot_1", "shelf_1/slot_2", "drawer_1"}
-    assert rows["shelf_1/slot_2"].rstrip().endswith("LOW") and "LOW" not in rows["drawer_1"]
+    assert rows["shelf_1/slot_2"].rstrip().endswith("LOW EXPIRED") and "LOW" not in rows["drawer_1"]
     assert "412.5" in rows["shelf_1/slot_1"] and "Astragalus (HQ)" in rows["shelf_1/slot_1"]
+    assert "2027-06-30" in rows["shelf_1/slot_1"] and "not recorded" in rows["drawer_1"]
     assert "1 container(s) low" in result.stdout
+    assert "1 container(s) past their lot's expiry date" in result.stdout and "--emptied" in result.stdout
 
     one = dispense(master, "inventory", "licorice")
-    assert one.returncode == 0 and len(one.stdout.splitlines()) == 4  # header, rule, row, low note
+    assert one.returncode == 0 and len(one.stdout.splitlines()) == 5  # header, rule, row, low and expiry notes
     none = dispense(master, "inventory", "unobtainium")
     assert none.returncode == cli.EXIT_ERROR and none.stderr.strip() == "dispense: no container holds 'unobtainium'"
 
 
 def test_refill_reports_the_new_stock_or_the_refusal(master):
-    result = dispense(master, "refill", "drawer_1", "50", "--lot", "L-200", "--operator", "op1")
+    result = dispense(master, "refill", "drawer_1", "50", "--lot", "L-200", "--expires", "2099-12-31", "--operator", "op1")
     assert result.returncode == 0, result.stderr
     assert "drawer_1 now holds 850.0 g of Radix Glehniae" in result.stdout
-    refused = dispense(master, "refill", "drawer_9", "50", "--lot", "L-200", "--operator", "op1")
+    refused = dispense(master, "refill", "drawer_9", "50", "--lot", "L-200", "--expires", "2099-12-31", "--operator", "op1")
     assert refused.returncode == cli.EXIT_ERROR
     assert refused.stderr.strip() == "dispense: refill refused: no container drawer_9"
 

@@ -60,7 +60,7 @@ def call(client, request):
 
 
 def refill_request(request_id: str, key=None, **changes) -> Refill.Request:
-    request = Refill.Request(container="drawer_1", medicine_code="", grams=50.0, lot="L-9",
+    request = Refill.Request(container="drawer_1", medicine_code="", grams=50.0, lot="L-9", expires="2099-12-31",
                              operator_id="op_wu", request_id=request_id)
     if key is not None:
         request.signature = signing.sign(request, key, "op_wu", kind="refill")

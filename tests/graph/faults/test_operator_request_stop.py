@@ -32,7 +32,7 @@ def test_a_refill_made_as_the_master_stopped_is_not_made_again_by_the_same_reque
     shutil.copytree(DATA_DIR, tmp_path / "data")
     herbs = tmp_path / "data" / "herb_cell.yaml"
     herbs.write_text(herbs.read_text().replace("stock_g: 500", "stock_g: 400", 1))  # room for 50 g twice
-    request = Refill.Request(container="drawer_1", grams=50.0, lot="L-9", operator_id="op_wu", request_id="refill/7")
+    request = Refill.Request(container="drawer_1", grams=50.0, lot="L-9", expires="2099-12-31", operator_id="op_wu", request_id="refill/7")
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=fresh_domain_id())
     try:

@@ -189,7 +189,8 @@ def test_operator_requests(key):
                                   grams=array.array("d", [5.0, 9.5]), params_json="{}")
     requests = {
         "refill": {"container": "drawer_3", "medicine_code": "GOUQIZI", "grams": 500.0,
-                   "lot": "L-7", "operator_id": "op_wu", "request_id": "refill/1"},
+                   "lot": "L-7", "expires": "2027-06-30", "emptied": False, "operator_id": "op_wu",
+                   "request_id": "refill/1"},
         "calibrate": {"calibration": calibration, "operator_id": "op_wu", "request_id": "cal/1"},
         "exchange_bowl": {"cell": "powder", "prescription_id": "RX-9", "operator_id": "op_wu",
                           "request_id": "bowl/1"},
@@ -220,9 +221,12 @@ def test_operator_requests(key):
     with pytest.raises(AuthError) as e:
         verifier.verify({**refill, "signature": twin}, "refill")
     assert e.value.code == signing.REPLAYED
-    with pytest.raises(AuthError) as e:
-        verifier.verify({**refill, "grams": 5000.0}, "refill")
-    assert e.value.code == signing.BAD_SIGNATURE
+    for change in ({"grams": 5000.0}, {"expires": "2099-12-31"}, {"emptied": True}):
+        with pytest.raises(AuthError) as e:
+            verifier.verify({**refill, **change}, "refill")
+        assert e.value.code == signing.BAD_SIGNATURE, change
+    with pytest.raises(signing.EncodingError, match="emptied must be true or false, not int"):
+        signing.canonical({**requests["refill"], "emptied": 1}, "refill")
     calibrate = signing.signed(requests["calibrate"], key, "op_wu", "calibrate")
     calibration.coefficients[1] = 1.25  # the signed request's calibration, changed in place
     with pytest.raises(AuthError) as e:

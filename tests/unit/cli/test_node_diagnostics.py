@@ -47,6 +47,15 @@ def test_the_master_is_ok_with_authentication_on_and_shows_its_queues():
     assert master_status(True, "k", IDLE, QUEUES, 0, 0).values["offline cells"] == "none"
 
 
+def test_the_master_warns_of_a_container_past_its_lots_expiry_date():
+    status = master_status(True, "k", IDLE, QUEUES, 0, 0, expired=("shelf_1/slot_3", "drawer_2"))
+    assert status.level == diagnostics.WARN
+    assert status.message == ("lot past its expiry date in shelf_1/slot_3, drawer_2: nothing is dispensed from it "
+                              "until it is emptied and refilled")
+    assert status.values["expired lots"] == "shelf_1/slot_3, drawer_2"
+    assert master_status(True, "k", IDLE, QUEUES, 0, 0).values["expired lots"] == "none"
+
+
 def test_the_master_names_a_device_gone_from_the_graph_with_a_dose_in_flight_or_doses_waiting():
     backlog = Backlog(in_progress=1, waiting={"shelf_1": 2, "shelf_2": 1}, in_flight={"shelf_1"},
                       out_of_service={}, offline_cells=[])

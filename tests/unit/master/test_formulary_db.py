@@ -106,20 +106,21 @@ def test_refill_records_lot_grams_operator_and_time():
     f = Formulary(":memory:", clock=lambda: 1234.5)
     f.decrement("drawer_2", 300.0, "RX-1/1/0/0")
     old_lot = f.container("drawer_2").lot
-    box = f.refill("drawer_2", 250.0, lot="LOT-42", operator="pharm-wu", medicine_code="BEISHASHEN")
+    box = f.refill("drawer_2", 250.0, lot="LOT-42", operator="pharm-wu", expires="2099-12-31", medicine_code="BEISHASHEN")
     assert box.stock_g == pytest.approx(450.0) and box.lot == f"{old_lot}, LOT-42"
     assert f.refills("drawer_2") == [{"container": "drawer_2", "grams": 250.0, "stock_after": 450.0,
-                                      "lot": "LOT-42", "operator": "pharm-wu", "time": 1234.5}]
+                                      "lot": "LOT-42", "expires": "2099-12-31", "operator": "pharm-wu",
+                                      "time": 1234.5}]
 
 
 def test_a_refill_on_top_of_stock_names_every_lot_until_the_container_is_emptied():
     f = Formulary(":memory:")
     first = f.container("drawer_2").lot
     f.decrement("drawer_2", 300.0, "RX-1/1/0/0")
-    assert f.refill("drawer_2", 100.0, lot="LOT-2", operator="op").lot == f"{first}, LOT-2"
-    assert f.refill("drawer_2", 50.0, lot="LOT-2", operator="op").lot == f"{first}, LOT-2"
+    assert f.refill("drawer_2", 100.0, lot="LOT-2", operator="op", expires="2099-12-31").lot == f"{first}, LOT-2"
+    assert f.refill("drawer_2", 50.0, lot="LOT-2", operator="op", expires="2099-12-31").lot == f"{first}, LOT-2"
     f.decrement("drawer_2", 1000.0, "RX-2/1/0/0")  # emptied: what it held is gone
-    assert f.refill("drawer_2", 100.0, lot="LOT-3", operator="op").lot == "LOT-3"
+    assert f.refill("drawer_2", 100.0, lot="LOT-3", operator="op", expires="2099-12-31").lot == "LOT-3"
     assert [r["lot"] for r in f.refills("drawer_2")] == ["LOT-2", "LOT-2", "LOT-3"]
 
 
@@ -135,7 +136,7 @@ def test_a_refill_on_top_of_stock_names_every_lot_until_the_container_is_emptied
 ])
 def test_refill_refusals(formulary, grams, lot, operator, code, message):
     with pytest.raises(FormularyError, match=message):
-        formulary.refill("drawer_2", grams, lot, operator, medicine_code=code)
+        formulary.refill("drawer_2", grams, lot, operator, "2099-12-31", medicine_code=code)
     assert formulary.stock("drawer_2") == 500.0
 
 

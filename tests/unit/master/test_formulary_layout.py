@@ -39,7 +39,7 @@ def start(db, data, **kwargs):
 def test_stock_lots_and_refills_are_the_databases_not_the_files(db, data):
     f = Formulary(db, data_dir=data)
     f.decrement("shelf_1/slot_1", 123.0, "RX-1/0/0/0")
-    f.refill("shelf_1/slot_1", 100.0, "LOT-B", "tech-7")
+    f.refill("shelf_1/slot_1", 100.0, "LOT-B", "tech-7", "2099-12-31")
     f.close()
 
     def restock(doc):
@@ -91,7 +91,7 @@ def test_a_container_whose_file_says_another_medicine_stops_the_start(db, data):
 def test_a_reassigned_gallipot_takes_its_file_and_keeps_its_history(db, data):
     f = Formulary(db, data_dir=data, clock=lambda: 1000.0)
     f.decrement("shelf_1/slot_5", 50.0, "RX-1/0/0/0")
-    f.refill("shelf_1/slot_5", 20.0, "LOT-F", "tech-7")
+    f.refill("shelf_1/slot_5", 20.0, "LOT-F", "tech-7", "2099-12-31")
     f.close()
 
     def licorice(doc):
@@ -142,7 +142,7 @@ def test_a_container_no_file_has_stops_the_start_until_it_is_retired(db, data):
     f = Formulary(db, data_dir=data)
     assert "drawer_6" not in {c.id for c in f.containers()} and f.container("drawer_6").stock_g == 0.0
     with pytest.raises(FormularyError, match="retired"):
-        f.refill("drawer_6", 10.0, "L", "op")
+        f.refill("drawer_6", 10.0, "L", "op", "2099-12-31")
     assert f.changes("drawer_6")[0]["now"] is None
     f.close()
 

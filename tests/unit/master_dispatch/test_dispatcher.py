@@ -338,7 +338,7 @@ def test_a_container_found_empty_just_before_a_restart_is_empty_after_it(stores)
     assert formulary.stock(first.container) > 0  # recorded empty in the ledger, not on the book
     FakeCell().dispatcher(formulary, ledger).resume()
     assert formulary.stock(first.container) == 0
-    formulary.refill(first.container, 100.0, "LOT-2", "tech-7")
+    formulary.refill(first.container, 100.0, "LOT-2", "tech-7", "2099-12-31")
     FakeCell().dispatcher(formulary, ledger).resume()
     assert formulary.stock(first.container) == 100.0, "a restart emptied a container refilled since"
 
@@ -358,7 +358,7 @@ def test_a_container_found_empty_twice_and_refilled_keeps_its_refill_after_a_res
         for cell_name, pid in d.bowls_waiting().items():
             d.exchange_bowl(cell_name, pid, "tech-7")
     assert formulary.stock(container) == 0
-    formulary.refill(container, 100.0, "LOT-2", "tech-7")
+    formulary.refill(container, 100.0, "LOT-2", "tech-7", "2099-12-31")
     FakeCell().dispatcher(formulary, ledger).resume()
     assert formulary.stock(container) == 100.0
 
@@ -372,17 +372,17 @@ def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its
     d.submit(GRANULES)
     in_flight = next(g for g in cell.sent if g.container == box.id)
     with pytest.raises(FormularyError, match=f"{box.id} is being dispensed from.*{in_flight.dose_id}"):
-        d.refill(box.id, 50.0, "LOT-NEW", "op_wu")
+        d.refill(box.id, 50.0, "LOT-NEW", "op_wu", "2099-12-31")
     assert formulary.container(box.id).lot == box.lot and formulary.refills(box.id) == []
     # a gallipot no device is at can be refilled meanwhile
     idle = next(c.id for c in formulary.containers() if c.shelf is not None
                 and c.id not in {g.container for g in cell.sent})
     formulary.decrement(idle, 1.0, "make room too")
-    assert d.refill(idle, 0.5, "LOT-B", "op_wu").lot.endswith(", LOT-B")
+    assert d.refill(idle, 0.5, "LOT-B", "op_wu", "2099-12-31").lot.endswith(", LOT-B")
     cell.sent.remove(in_flight)
     d.on_result(in_flight, DeviceResult(errors.OK, measured_g=in_flight.target_g, device="/shelf_1"))
     assert ledger.records("RX-G1")[0].lot == box.lot
-    assert d.refill(box.id, 50.0, "LOT-NEW", "op_wu").lot == f"{box.lot}, LOT-NEW"
+    assert d.refill(box.id, 50.0, "LOT-NEW", "op_wu", "2099-12-31").lot == f"{box.lot}, LOT-NEW"
 
 
 def test_a_weight_the_device_could_not_give_fails_the_dose_on_record(stores):

@@ -9,6 +9,7 @@ answer has a problem; bench.reliability counts them.
 """
 import base64
 import dataclasses
+import datetime
 import hashlib
 import math
 
@@ -348,9 +349,18 @@ refills = st.fixed_dictionaries({
     "grams": _grams, "lot": st.sampled_from(["LOT-7", "", " "]) | texts,
     "operator": st.sampled_from(["op-1", ""]) | texts,
     "medicine_code": st.none() | st.sampled_from(["DANGGUI", "GOUQIZI", "UNICORN"]) | texts,
-}) | st.fixed_dictionaries({  # well formed but for the grams and the medicine
+    "expires": st.sampled_from(["2099-12-31", "2001-01-01", "31/12/2099", ""]) | texts, "emptied": st.booleans(),
+}) | st.fixed_dictionaries({  # well formed but for the grams, the medicine and the expiry
     "container": st.just("shelf_1/slot_1"), "grams": _grams, "lot": st.just("LOT-7"),
-    "operator": st.just("op-1"), "medicine_code": st.sampled_from([None, "DANGGUI", "GOUQIZI"])})
+    "operator": st.just("op-1"), "medicine_code": st.sampled_from([None, "DANGGUI", "GOUQIZI"]),
+    "expires": st.sampled_from(["2099-12-31", "2001-01-01"]), "emptied": st.booleans()})
+
+
+def _unexpired_date(text: str, today: datetime.date) -> bool:
+    try:
+        return datetime.date.fromisoformat(text.strip()) >= today
+    except ValueError:
+        return False
 
 
 def refill_problems(intake: Intake, request: dict) -> list[str]:
@@ -361,7 +371,8 @@ def refill_problems(intake: Intake, request: dict) -> list[str]:
     before = {c.id: c for c in formulary.containers()}.get(container)
     try:
         after = intake.dispatcher.refill(container, request["grams"], request["lot"], request["operator"],
-                                         medicine_code=request["medicine_code"])
+                                         request["expires"], medicine_code=request["medicine_code"],
+                                         emptied=request["emptied"])
     except (FormularyError, ValueError, KeyError) as exc:  # what the service turns into a refusal
         intake.rejected += 1
         problems = []
@@ -374,11 +385,13 @@ def refill_problems(intake: Intake, request: dict) -> list[str]:
         return [f"{RAISED}: {type(exc).__name__}: {exc}"[:300]]
     intake.accepted += 1
     grams = request["grams"]
+    kept = 0.0 if request["emptied"] else before.stock_g if before is not None else 0.0
     valid = (before is not None and math.isfinite(grams) and grams > 0
-             and before.stock_g + grams <= before.capacity_g + 1e-9
+             and kept + grams <= before.capacity_g + 1e-9
              and request["medicine_code"] in (None, before.medicine_code)
-             and request["lot"].strip() and request["operator"].strip())
-    if valid and after.stock_g == before.stock_g + grams:
+             and request["lot"].strip() and request["operator"].strip()
+             and _unexpired_date(request["expires"], formulary.today()))
+    if valid and after.stock_g == kept + grams:
         return []
     return [f"{ACCEPTED_INVALID}: refill {request!r}"[:300]]
 
