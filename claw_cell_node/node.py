@@ -4,7 +4,8 @@ One goal is one herb into one packet (herb paper Fig. 5): on the herb's first pa
 drawer's tag and open the drawer; grasp with the width the herb's calibration gives, weigh,
 correct (grasp more, or take back a quantity proportional to the excess) until the pan is
 within the threshold, pour into the packet; on the last packet put back what the claw still
-holds and close the drawer. The vision node finds each grasp point. The packet's work is
+holds and close the drawer (or, when the herb's next packet does not come for
+`drawer_idle_close_s`, between goals). The vision node finds each grasp point. The packet's work is
 claw_cell_node.packets, its loop claw_cell_node.retrieval and the mechanism adapter
 claw_cell_node.cell (all ROS-free).
 
@@ -68,6 +69,8 @@ class ClawCellNode(DeviceNode):
         self._declare("telemetry_hz", 5.0, "pan weight telemetry to the host while it works, Hz")
         self._declare("recheck_period_s", 2.0, "while a failure has left herbs on the pan or in the claw: "
                                                "how often the pan is weighed again, wall seconds")
+        self._declare("drawer_idle_close_s", 60.0, "a drawer left open by a herb whose next packet has not come "
+                                                   "for this long is closed, the claw's herbs put back, wall seconds")
         self._declare("signer_id", "claw_cell", "the id the master trusts this cell's key under")
         self._declare("signing_key", "", "private key (PEM) that signs refined calibrations; "
                                          "empty: unsigned, for a master with authentication off")
@@ -130,17 +133,28 @@ class ClawCellNode(DeviceNode):
         log_at(self.get_logger(), level, text)
 
     def _recheck(self):
-        if not self.serving or not self.packets.stranded or not self._busy.acquire(blocking=False):
+        def idle():
+            return self.packets.herb is not None and self.packets.idle_s() >= self.param("drawer_idle_close_s")
+        if not self.serving or not (idle() or self.packets.stranded) or not self._busy.acquire(blocking=False):
             return
         try:
+            if idle():  # again, with the cell ours: a goal may have ended the herb meanwhile
+                self.get_logger().info(f"closing {self.packets.put_away()}: no packet of its herb came for "
+                                       f"{self.param('drawer_idle_close_s'):g} s")
+                self._raise_stranded()
             # Cleared before a goal can take the cell: one that failed with herbs on the pan again
             # raises its fault after this, not before (a late clear would drop it).
             for reason, text in self.packets.recheck().items():
                 self.clear_fault(reason, text)
         except DeviceError as exc:
-            self.get_logger().warning(f"could not check the pan and claw again: {exc}", throttle_duration_sec=60.0)
+            self.get_logger().warning(f"could not check the drawer, pan and claw between goals: {exc}",
+                                      throttle_duration_sec=60.0)
         finally:
             self._busy.release()
+
+    def _raise_stranded(self):
+        for reason, text in self.packets.stranded.items():
+            self.raise_fault(reason, DEVICE_FAULT, text)
 
     # -- calibration --------------------------------------------------------------------
     def _fetch_calibration(self, code: str, method: str) -> dict | None:
@@ -205,8 +219,7 @@ class ClawCellNode(DeviceNode):
                                                   grams=grams, target_g=goal.target_g))
 
         out = self.packets.fill(request, cancel, feedback)
-        for reason, text in self.packets.stranded.items():
-            self.raise_fault(reason, DEVICE_FAULT, text)
+        self._raise_stranded()
         return Result(error_code=out.error_code, error_msg=out.error_msg, measured_g=out.measured_g,
                       grasps=out.grasps, device_time_s=out.device_time_s, container_tag=out.container_tag)
 

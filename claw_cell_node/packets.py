@@ -7,6 +7,9 @@ packet. On the herb's last packet: put back what the claw still holds, close the
 store the herb's refined calibration. Every packet's result names the tag of its drawer.
 
 After any failure or a cancel: put back what the claw holds, close the drawer and weigh the pan.
+A herb whose next packet does not come (the rest were cancelled, or failed before they were
+sent, or the master stopped) is put away the same way between goals (`put_away`), so that its
+drawer does not stand open.
 Herbs weighed onto the pan stay there, as a shelf keeps in its spoon the powder of a dose that
 failed: poured, they would make a short packet look like a dispensed one. A drawer run empty
 mid-packet ends the same way (EMPTY). The result counts those grams and the grasps made, and
@@ -18,6 +21,7 @@ started before the node restarted is refused as of unknown outcome.
 """
 import dataclasses
 import threading
+import time
 from typing import Callable
 
 from claw_cell_node import calibration
@@ -66,6 +70,7 @@ class PacketOutcome:
 
 @dataclasses.dataclass
 class _Herb:
+    herb: str  # its name, for messages
     drawer: str
     tag: str  # the drawer's tag, read as it opened
     cell: DriverClawCell
@@ -91,9 +96,23 @@ class PacketFiller:
         # What a failure left where it must not stay ("pan", "claw"): reason -> what to do about it.
         self.stranded: dict[str, str] = {}
         self._finished: dict[str, PacketOutcome] = {}
+        self._filling = False
+        self._last_end = time.monotonic()
+
+    def idle_s(self) -> float:
+        """Wall seconds since the last packet's goal ended; 0 while one is being filled."""
+        return 0.0 if self._filling else time.monotonic() - self._last_end
 
     def fill(self, req: PacketRequest, cancel: threading.Event,
              feedback: Callable[..., None] = lambda phase, grasps=0, grams=0.0: None) -> PacketOutcome:
+        self._filling = True
+        try:
+            return self._fill(req, cancel, feedback)
+        finally:
+            self._last_end = time.monotonic()
+            self._filling = False
+
+    def _fill(self, req: PacketRequest, cancel: threading.Event, feedback: Callable[..., None]) -> PacketOutcome:
         if req.dose_id in self._finished:  # a resent goal: answer, never dispense twice
             return self._finished[req.dose_id]
         if req.dose_id in self.journal:
@@ -122,7 +141,7 @@ class PacketFiller:
                 if self.herb is not None:
                     # The last herb's last packet never came here (it failed before it was sent):
                     # put back what the claw holds of it and close its drawer before another opens.
-                    self._make_safe(req)
+                    self._make_safe(req.dose_id)
                 self._check_pan_empty(req)
                 feedback(PHASE_CHECKING_TAG)
                 tag = self.driver.read_tag(req.drawer)
@@ -132,7 +151,7 @@ class PacketFiller:
                                                            f"{req.expected_tag!r} ({req.herb}), found {tag!r}")
                 # One cell adapter per herb: it remembers where the claw has closed in this drawer.
                 cell = DriverClawCell(self.driver, self.locate, self.slots, OUR_MOTION if ours else PAPER_MOTION)
-                self.herb = _Herb(req.drawer, tag, cell, HerbResult(req.drawer))
+                self.herb = _Herb(req.herb, req.drawer, tag, cell, HerbResult(req.drawer))
                 feedback(PHASE_OPENING_DRAWER)
                 cell.cancel = cancel
                 cell.open_drawer(req.drawer)
@@ -201,15 +220,12 @@ class PacketFiller:
         packet = herb.result.packets[-1] if herb is not None and herb.result.packets else None
         if packet is not None and packet.packet != req.packet_index:
             packet = None  # this packet's loop never began
-        self._make_safe(req)
+        self._make_safe(req.dose_id)
         try:
-            holding = self.driver.status().holding
+            holding = self._claw_left_holding(req.herb, req.drawer)
         except DeviceError:
             holding = 0  # the controller does not answer: the packet's own error says so
         if holding:
-            self.stranded["claw"] = (f"claw cell: the claw holds {holding} pieces of {req.herb} it could not put "
-                                     f"back into {req.drawer}: take them out of the claw; the cell serves again "
-                                     "once it holds none")
             out.error_msg += f"; the claw still holds {holding} pieces of {req.herb}"
         if packet is None:
             return
@@ -231,27 +247,49 @@ class PacketFiller:
                               f"{req.packet_index}: take them off the pan by hand")
             self.stranded["pan"] = pan_text(f"{grams:.1f} g of {req.herb} that {req.dose_id} did not pour")
 
+    def put_away(self) -> str:
+        """Between goals, when the herb in progress is to get no more packets: put back what the
+        claw holds and close its drawer. Returns that drawer, "" if none was open. Raises
+        DeviceError when the controller cannot tell what the claw still holds."""
+        if self.herb is None:
+            return ""
+        herb = self.herb
+        self._make_safe(f"the last packet from {herb.drawer}")
+        self._claw_left_holding(herb.herb, herb.drawer)
+        return herb.drawer
+
+    def _claw_left_holding(self, herb: str, drawer: str) -> int:
+        """Pieces the claw still holds once it has tried to put them back; any stop the cell."""
+        holding = self.driver.status().holding
+        if holding:
+            self.stranded["claw"] = (f"claw cell: the claw holds {holding} pieces of {herb} it could not put "
+                                     f"back into {drawer}: take them out of the claw; the cell serves again "
+                                     "once it holds none")
+        return holding
+
     def _status_t(self) -> float:
         try:
             return self.driver.status().t
         except DeviceError:
             return 0.0
 
-    def _make_safe(self, req: PacketRequest) -> None:
-        """After a failure: put back what the claw holds and close the drawer."""
+    def _make_safe(self, after: str) -> None:
+        """Put back what the claw holds and close the drawer (`after`: what ended, for the log)."""
         if self.herb is None:
             return
         drawer = self.herb.drawer
-        for exc in self.herb.cell.wait_idle():
-            if not isinstance(exc, (DeviceError, FirmwareError)):
-                raise exc
-            self.log("warning", f"after {req.dose_id}, a command still running ended: {exc}")
-        self.herb = None
-        for step in (lambda: self.driver.return_to_drawer(drawer), lambda: self.driver.close_drawer(drawer)):
-            try:
-                step()
-            except DeviceError as exc:
-                self.log("error", f"making the claw cell safe after {req.dose_id}: {exc}")
+        try:
+            for exc in self.herb.cell.wait_idle():
+                if not isinstance(exc, (DeviceError, FirmwareError)):
+                    raise exc
+                self.log("warning", f"after {after}, a command still running ended: {exc}")
+            for step in (lambda: self.driver.return_to_drawer(drawer), lambda: self.driver.close_drawer(drawer)):
+                try:
+                    step()
+                except DeviceError as exc:
+                    self.log("error", f"making the claw cell safe after {after}: {exc}")
+        finally:
+            self.herb = None  # the drawer is closed, or as safe as the controller let it be
 
 
 def pan_text(what: str) -> str:

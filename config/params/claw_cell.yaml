@@ -8,3 +8,4 @@
     telemetry_hz: 5.0         # while it works
     idle_telemetry_hz: 1.0    # at rest
     recheck_period_s: 2.0     # how often a cell with herbs left on its pan weighs it again
+    drawer_idle_close_s: 60.0 # a drawer whose herb gets no further packet for this long is closed

@@ -1,6 +1,6 @@
 """A claw cell whose packet failed with herbs on its pan is out of service (FAULT, so the master
 sends it nothing) until the pan weighs empty again, and names the herbs in the failed packet's
-result. One claw cell node over the simulated claw controller in process, on a domain of its own;
+result; one whose herb's next packet does not come closes the herb's drawer. One claw cell node over the simulated claw controller in process, on a domain of its own;
 the vision and the master's calibration service are stood in for."""
 import threading
 import time
@@ -21,12 +21,13 @@ pytestmark = pytest.mark.timeout(120)
 Goal = FillPacketWithHerb.Goal
 
 
-def fill(node, dose_id: str, target_g: float):
+def fill(node, dose_id: str, target_g: float, packet_index: int = 0, first_packet=True, last_packet=True):
     goal = Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], herb="Chinese Angelica",
-                herb_code="DANGGUI", drawer="drawer_4", expected_tag="DR-4", packet_index=0, first_packet=True,
-                last_packet=True, target_g=target_g, threshold_g=2.0)
+                herb_code="DANGGUI", drawer="drawer_4", expected_tag="DR-4", packet_index=packet_index,
+                first_packet=first_packet, last_packet=last_packet, target_g=target_g, threshold_g=2.0)
     handle = types.SimpleNamespace(request=goal, publish_feedback=lambda feedback: None)
-    return node._fill(goal, handle, threading.Event())
+    with node._busy:  # as the action's execute holds it: the node's timer works between goals only
+        return node._fill(goal, handle, threading.Event())
 
 
 def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emptied(tmp_path):
@@ -57,4 +58,22 @@ def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emp
         camera_fails[0] = False
         again = fill(node, "RX-B/0/0/0", 9.4)
         assert again.error_code == 0 and abs(again.measured_g - 9.4) <= 2.0, again.error_msg
+        node.trigger_deactivate()
+
+
+def test_a_drawer_whose_herb_gets_no_further_packet_is_closed_and_reopened_if_one_comes(tmp_path):
+    with active_device(ClawCellNode, "/claw_cell", "claw_cell", tmp_path, sim_rate=60.0, recheck_period_s=0.2,
+                       drawer_idle_close_s=1.0) as node:
+        node.calibrations.fetch, node.calibrations.save = (lambda code, method: {}), (lambda code, model: None)
+        points = iter([(35.0, 45.0), (105.0, 45.0), (35.0, 125.0), (105.0, 125.0), (70.0, 85.0)] * 4)
+        node.packets.locate = lambda *args: Scan(*next(points), 1.0, 25.0)
+        first = fill(node, "RX-A/0/0/0", 9.4, last_packet=False)  # the herb's packets 1-4 are cancelled
+        assert first.error_code == 0, first.error_msg
+        assert node.driver.status().open == "drawer_4", "open for the herb's next packet"
+        assert wait_until(lambda: node.packets.herb is None, 30.0), "the idle drawer is closed"
+        status = node.driver.status()
+        assert status.open == "-" and status.holding == 0 and node.state != DeviceStatus.FAULT
+        late = fill(node, "RX-A/0/1/0", 9.4, packet_index=1, first_packet=False, last_packet=True)
+        assert late.error_code == 0 and abs(late.measured_g - 9.4) <= 2.0, late.error_msg
+        assert node.driver.status().open == "-"
         node.trigger_deactivate()

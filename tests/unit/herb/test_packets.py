@@ -182,6 +182,30 @@ def test_a_new_herb_closes_the_drawer_a_herb_whose_last_packet_never_came_left_o
     assert_safe(driver)
 
 
+def test_a_herb_whose_next_packet_never_comes_is_put_away_between_goals(cell):
+    """Its prescription was cancelled after its first packet: the drawer must not stand open."""
+    filler, driver, _, logged = cell
+    assert filler.put_away() == ""
+    out = filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event())
+    assert out.error_code == 0 and driver.status().open == "d0", out.error_msg
+    assert filler.put_away() == "d0"
+    assert_safe(driver)
+    assert filler.herb is None and filler.stranded == {} and logged == []
+
+
+def test_a_herb_put_away_whose_claw_cannot_let_go_stops_the_cell(cell):
+    filler, driver, _, logged = cell
+    assert filler.fill(request(0), threading.Event()).error_code == 0
+    driver.grasp("d0", 70.0, 85.0, 60.0)  # what the claw carries over to the next packet
+
+    def jammed(drawer, **kwargs):
+        raise DeviceError(errors.STALL, "stall", command="RETURN")
+    driver.return_to_drawer = jammed
+    assert filler.put_away() == "d0"
+    assert driver.status().open == "-" and "take them out of the claw" in filler.stranded["claw"]
+    assert logged and "making the claw cell safe after the last packet from d0" in logged[0][1]
+
+
 @pytest.mark.parametrize("threshold_g", [9.4, 12.0, 0.0, -1.0, float("nan")])
 def test_a_threshold_that_could_pass_an_empty_packet_is_refused(cell, threshold_g):
     filler, driver, _, _ = cell
