@@ -7,6 +7,7 @@
                     [--medicine CODE] [--sign KEY]
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
+    dispense trace-lot LOT
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
@@ -27,8 +28,8 @@ import time
 import uuid
 from pathlib import Path
 
-from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, state_name,
-                                     table)
+from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, outcome_name,
+                                     state_name, table)
 
 EXIT_OK = 0
 EXIT_ERROR = 1  # bad input, or the cell refused the request
@@ -398,6 +399,23 @@ def cmd_cancel(args) -> int:
     return EXIT_OK
 
 
+def cmd_trace_lot(args) -> int:
+    from dispense_msgs.srv import TraceLot
+
+    with Session(args.timeout) as session:
+        response = session.call(TraceLot, "/master/trace_lot", TraceLot.Request(lot=args.lot))
+    if not response.success:
+        raise CliError(response.message)
+    rows = [[time.strftime("%Y-%m-%d %H:%M", time.localtime(r.end.sec)), r.prescription_id, patient or "-",
+             r.medicine, r.container, r.lot, f"{r.measured_g:.2f}", outcome_name(r.outcome)]
+            for r, patient in zip(response.records, response.patients)]
+    if rows:
+        print("\n".join(table(["weighed", "prescription", "patient", "medicine", "container", "lots held", "grams",
+                              "outcome"], rows)))
+    print(response.message)
+    return EXIT_OK
+
+
 def cmd_reassign_container(args) -> int:
     """On the cell's own files, with its master stopped: a start refuses a container that its
     cell file now describes otherwise, so that a gallipot given another medicine is never taken
@@ -597,6 +615,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--reason", required=True, help="why; kept in every cancelled dose's record")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
+
+    p = command("trace-lot", cmd_trace_lot, "every dose weighed from a stock lot, with its prescription and "
+                "patient (a supplier's recall)")
+    p.add_argument("lot", help="the lot, as its refill named it")
 
     p = command("reassign-container", cmd_reassign_container, "with the master stopped, record that containers "
                 "now hold what their cell files say (another medicine, tag or capacity), or are gone from them",

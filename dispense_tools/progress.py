@@ -21,6 +21,10 @@ TERMINAL_STATES = frozenset({"DONE", "REJECTED", "FAILED"})
 # dispense_msgs/msg/DoseRecord OUTCOME_* constants, in value order.
 OUTCOME_NAMES = ("OK", "OUT OF TOLERANCE", "FAILED", "CANCELLED")
 
+
+def outcome_name(outcome: int) -> str:
+    return OUTCOME_NAMES[outcome] if 0 <= outcome < len(OUTCOME_NAMES) else str(outcome)
+
 NAME_WIDTH = 14
 STATE_WIDTH = 18  # a prescription's state or a device's phase, so that the bars line up
 BAR_WIDTH = 24
@@ -104,7 +108,7 @@ class Board:
                                            and prescription_id != self.prescription_id):
             return
         self._seen_doses.add(dose_id)
-        outcome_text = OUTCOME_NAMES[outcome] if 0 <= outcome < len(OUTCOME_NAMES) else str(outcome)
+        outcome_text = outcome_name(outcome)
         if error_text and outcome_text != "OK":
             outcome_text += f" ({error_text})"
         text = (f"  {dose_id}  {medicine}  {measured_g:.2f} g of {target_g:.2f} ±{tolerance_g:.2f}  "

@@ -40,7 +40,7 @@ from typing import Callable, Iterable
 from dispense_common import errors
 from dispense_common.ledger import (OUTCOME_CANCELLED, OUTCOME_FAILED, OUTCOME_OK,
                                     OUTCOME_OUT_OF_TOLERANCE, DoseRecord, Ledger)
-from master_node.formulary import Formulary, FormularyError
+from master_node.formulary import LOT_SEPARATOR, Formulary, FormularyError
 from master_node.planning import Goal, PlanConfig, plan
 from master_node.validation import MAX_ID_LENGTH, Prescription, validate
 
@@ -649,6 +649,11 @@ class Dispatcher:
                                      "refill it once that dose is done")
             return self.formulary.refill(container, grams, lot, operator, expires, medicine_code=medicine_code,
                                          emptied=emptied)
+
+    def trace_lot(self, lot: str) -> list[tuple[DoseRecord, str]]:
+        """Every dose weighed from `lot`, with its patient (Ledger.records_with_lot)."""
+        with self._lock:
+            return self.ledger.records_with_lot(lot, LOT_SEPARATOR)
 
     def queue_busy(self, queue: str) -> bool:
         with self._lock:

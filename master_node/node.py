@@ -2,8 +2,8 @@
 
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
 (latched), /diagnostics (status "master", WARN while authentication is off); services
-~/get_inventory, ~/refill, ~/exchange_bowl, ~/cancel_prescription, ~/get_claw_calibration,
-~/set_claw_calibration; action clients
+~/get_inventory, ~/refill, ~/exchange_bowl, ~/cancel_prescription, ~/trace_lot,
+~/get_claw_calibration, ~/set_claw_calibration; action clients
 /<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
 """
@@ -27,7 +27,7 @@ from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
                                Prescription, PrescriptionStatus, SimTruth)
 from dispense_msgs.srv import (CancelPrescription, ExchangeBowl, GetClawCalibration, GetInventory, Refill,
-                               SetClawCalibration)
+                               SetClawCalibration, TraceLot)
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin_until_signal
@@ -49,6 +49,31 @@ OUTBOX_PERIOD_S = 0.1  # only goals whose server is not up yet, and lost answers
 # already on its way; only a device that died (its process killed, which the graph notices after
 # DDS's lease, measured 19.6 s) leaves a goal that no answer will come to.
 SERVER_GONE_S = 1.0
+
+
+def record_msg(rec) -> DoseRecord:
+    """A ledger dose record as the message."""
+    return DoseRecord(
+        dose_id=rec.dose_id, prescription_id=rec.prescription_id, item_index=rec.item_index,
+        packet_index=rec.packet_index, medicine=rec.medicine, container=rec.container,
+        container_tag=rec.container_tag, lot=rec.lot, device=rec.device,
+        target_g=float(rec.target_g), measured_g=float(rec.measured_g),
+        tolerance_g=float(rec.tolerance_g), within_tolerance=bool(rec.within_tolerance),
+        grasps=int(rec.grasps), discharge_time_s=float(rec.discharge_time_s),
+        fine_from_s=float(rec.fine_from_s),
+        device_time_s=float(rec.device_time_s), start=to_time_msg(rec.start),
+        end=to_time_msg(rec.end), outcome=int(rec.outcome), error_code=int(rec.error_code),
+        error_text=rec.error_text)
+
+
+def lot_summary(lot: str, records, patients: list[str]) -> str:
+    """'lot L-7: 12 doses, 38.4 g, in 5 prescriptions for 4 patients' (patients named in them)."""
+    if not records:
+        return f"lot {lot}: no dose was weighed from it"
+    prescriptions = {r.prescription_id for r in records}
+    named = {p for p in patients if p}
+    return (f"lot {lot}: {len(records)} dose(s), {sum(r.measured_g for r in records):.1f} g, in "
+            f"{len(prescriptions)} prescription(s) for {len(named)} named patient(s)")
 
 
 def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog, queues,
@@ -184,6 +209,7 @@ class MasterNode(Node):
         self.create_service(Refill, "~/refill", self._refill)
         self.create_service(ExchangeBowl, "~/exchange_bowl", self._exchange_bowl)
         self.create_service(CancelPrescription, "~/cancel_prescription", self._cancel_prescription)
+        self.create_service(TraceLot, "~/trace_lot", self._trace_lot)
         self.create_service(GetClawCalibration, "~/get_claw_calibration", self._get_calibration)
         self.create_service(SetClawCalibration, "~/set_claw_calibration", self._set_calibration)
         # A device node that restarts publishes its status afresh: its sequence numbers start
@@ -388,18 +414,7 @@ class MasterNode(Node):
         self._status_pub.publish(msg)
 
     def _publish_record(self, rec):
-        msg = DoseRecord(
-            dose_id=rec.dose_id, prescription_id=rec.prescription_id, item_index=rec.item_index,
-            packet_index=rec.packet_index, medicine=rec.medicine, container=rec.container,
-            container_tag=rec.container_tag, lot=rec.lot, device=rec.device,
-            target_g=float(rec.target_g), measured_g=float(rec.measured_g),
-            tolerance_g=float(rec.tolerance_g), within_tolerance=bool(rec.within_tolerance),
-            grasps=int(rec.grasps), discharge_time_s=float(rec.discharge_time_s),
-            fine_from_s=float(rec.fine_from_s),
-            device_time_s=float(rec.device_time_s), start=to_time_msg(rec.start),
-            end=to_time_msg(rec.end), outcome=int(rec.outcome), error_code=int(rec.error_code),
-            error_text=rec.error_text)
-        self._record_pub.publish(msg)
+        self._record_pub.publish(record_msg(rec))
 
     def _inventory_items(self, medicine: str = ""):
         code = None
@@ -507,6 +522,18 @@ class MasterNode(Node):
             self.get_logger().warning(message)
             return message
         return self._operator_request("cancel", "cancellation", request, response, cancel)
+
+    def _trace_lot(self, request, response):
+        lot = request.lot.strip()
+        if not lot:
+            response.success, response.message = False, "name the lot to trace"
+            return response
+        found = self.dispatcher.trace_lot(lot)
+        response.records = [record_msg(rec) for rec, _ in found]
+        response.patients = [patient for _, patient in found]
+        response.success = True
+        response.message = lot_summary(lot, [rec for rec, _ in found], response.patients)
+        return response
 
     def _get_calibration(self, request, response):
         found = self.formulary.lookup(request.herb)

@@ -19,7 +19,7 @@ from unique_identifier_msgs.msg import UUID
 
 from dispense_msgs.action import DispenseFromGallipot
 from dispense_msgs.msg import DoseRecord, InventoryItem, Prescription, PrescriptionStatus
-from dispense_msgs.srv import CancelPrescription, GetInventory, Refill
+from dispense_msgs.srv import CancelPrescription, GetInventory, Refill, TraceLot
 
 # The master's QoS (master_node/node.py).
 LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -48,6 +48,7 @@ class FakeMaster(Node):
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(GetInventory, "~/get_inventory", self.get_inventory)
         self.create_service(Refill, "~/refill", self.refill)
+        self.create_service(TraceLot, "~/trace_lot", self.trace_lot)
         self.create_service(CancelPrescription, "~/cancel_prescription", self.cancel)
         self.steps: list = []  # what to publish next, one per timer tick
         self.seen: set[str] = set()
@@ -65,6 +66,21 @@ class FakeMaster(Node):
             return response
         item.grams += request.grams
         response.success, response.message, response.item = True, f"{item.container}: +{request.grams:.1f} g", item
+        return response
+
+    def trace_lot(self, request, response):
+        """Two doses of lot L-100, one of them from the container while it also held L-99."""
+        if request.lot != "L-100":
+            response.success, response.message = True, f"lot {request.lot}: no dose was weighed from it"
+            return response
+        response.records = [
+            DoseRecord(dose_id="RX-7/0/0/0", prescription_id="RX-7", medicine="Astragalus", container="shelf_1/slot_1",
+                       lot="L-100", measured_g=3.02, outcome=DoseRecord.OUTCOME_OK),
+            DoseRecord(dose_id="RX-8/0/0/0", prescription_id="RX-8", medicine="Astragalus", container="shelf_1/slot_1",
+                       lot="L-99, L-100", measured_g=2.5, outcome=DoseRecord.OUTCOME_FAILED)]
+        response.records[0].end.sec = 1798000000
+        response.patients = ["Patient/7", ""]
+        response.success, response.message = True, "lot L-100: 2 dose(s), 5.5 g, in 2 prescription(s) for 1 named patient(s)"
         return response
 
     def cancel(self, request, response):

@@ -1,5 +1,5 @@
-"""`dispense inventory`, `refill`, `cancel`, `submit [--watch]`, `watch` and `record` + `report` against a
-stand-in master over DDS.
+"""`dispense inventory`, `refill`, `trace-lot`, `cancel`, `submit [--watch]`, `watch` and `record` +
+`report` against a stand-in master over DDS.
 
 The stand-in (fake_master.py) runs in its own process on this test's own ROS_DOMAIN_ID; every
 `dispense` run is a separate process with a bounded lifetime, stopped by its PID.
@@ -88,6 +88,19 @@ def test_refill_reports_the_new_stock_or_the_refusal(master):
     refused = dispense(master, "refill", "drawer_9", "50", "--lot", "L-200", "--expires", "2099-12-31", "--operator", "op1")
     assert refused.returncode == cli.EXIT_ERROR
     assert refused.stderr.strip() == "dispense: refill refused: no container drawer_9"
+
+
+def test_trace_lot_lists_each_dose_with_its_prescription_and_patient(master):
+    result = dispense(master, "trace-lot", "L-100")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0].split() == ["weighed", "prescription", "patient", "medicine", "container", "lots", "held", "grams",
+                                "outcome"]
+    assert "RX-7" in lines[2] and "Patient/7" in lines[2] and "3.02" in lines[2] and lines[2].rstrip().endswith("OK")
+    assert "RX-8" in lines[3] and " - " in lines[3] and "L-99, L-100" in lines[3] and lines[3].rstrip().endswith("FAILED")
+    assert lines[-1] == "lot L-100: 2 dose(s), 5.5 g, in 2 prescription(s) for 1 named patient(s)"
+    unknown = dispense(master, "trace-lot", "L-1")
+    assert unknown.returncode == 0 and unknown.stdout.strip() == "lot L-1: no dose was weighed from it"
 
 
 def test_cancel_sends_the_operator_and_reason_and_exits_on_a_refusal(master, tmp_path):

@@ -5,6 +5,7 @@ from dispense_common import errors
 from dispense_common.ledger import OUTCOME_FAILED, OUTCOME_OK, Ledger
 from master_node.dispatcher import DONE, FAILED, IN_PROGRESS, REJECTED, DeviceResult, Dispatcher
 from master_node.formulary import Formulary, FormularyError
+from master_node.node import lot_summary, record_msg
 
 GRANULES = {"id": "RX-G1", "kind": "granules", "doses": 9, "prescriber": "Dr Lin",
             "items": [{"medicine": "Chinese Angelica", "amount": 1.0, "unit": "g"},
@@ -709,3 +710,40 @@ def test_a_restarted_master_ends_a_cancelled_prescription_as_cancelled(stores):
     final = restarted.statuses[-1]
     assert (final.state, final.code) == (FAILED, "CANCELLED")
     assert final.reason.startswith("cancelled by tech-7: sent twice; 2 of 3 doses dispensed; bowl ready")
+
+
+def test_a_lot_is_traced_to_every_prescription_and_patient_it_went_into(stores):
+    """A supplier recalls lot LOT-R: the doses weighed while the gallipot held it, mixed with the
+    first fill or alone, and no dose that weighed nothing or came from another lot."""
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    one_item = dict(GRANULES, doses=1, items=[GRANULES["items"][0]])
+    d.submit(dict(one_item, id="RX-BEFORE", patient="Patient/1"))  # the first fill alone
+    answer_all(cell, d)
+    d.exchange_bowl("powder", "RX-BEFORE", "op")
+    formulary.decrement("shelf_1/slot_1", 100.0, "taken-by-hand")
+    formulary.refill("shelf_1/slot_1", 100.0, "LOT-R", "op", "2099-12-31")  # on top of the first fill
+    d.submit(dict(one_item, id="RX-MIXED", patient="Patient/2"))
+    answer_all(cell, d)
+    d.exchange_bowl("powder", "RX-MIXED", "op")
+    d.submit(dict(one_item, id="RX-NOTHING", patient="Patient/3"))
+    [empty] = cell.sent
+    cell.sent.clear()
+    d.on_result(empty, DeviceResult(errors.EMPTY, "no weight gain", measured_g=0.0, device="/shelf_1"))
+    d.exchange_bowl("powder", "RX-NOTHING", "op")
+    formulary.refill("shelf_1/slot_1", 400.0, "LOT-R", "op", "2099-12-31", emptied=True)
+    d.submit(dict(one_item, id="RX-ALONE"))
+    answer_all(cell, d)
+    found = d.trace_lot("LOT-R")
+    assert [(r.prescription_id, r.lot, patient) for r, patient in found] == [
+        ("RX-MIXED", "INITIAL-FILL, LOT-R", "Patient/2"), ("RX-ALONE", "LOT-R", "")]
+    assert all(r.measured_g > 0 for r, _ in found)
+    assert d.trace_lot("LOT") == [] and [r.prescription_id for r, _ in d.trace_lot("INITIAL-FILL")] == [
+        "RX-BEFORE", "RX-MIXED"]
+    records = [r for r, _ in found]
+    assert lot_summary("LOT-R", records, [p for _, p in found]) == (
+        f"lot LOT-R: 2 dose(s), {sum(r.measured_g for r in records):.1f} g, in 2 prescription(s) for 1 named patient(s)")
+    assert lot_summary("LOT", [], []) == "lot LOT: no dose was weighed from it"
+    msg = record_msg(records[0])
+    assert (msg.prescription_id, msg.lot, msg.measured_g) == ("RX-MIXED", "INITIAL-FILL, LOT-R", records[0].measured_g)
