@@ -8,6 +8,7 @@
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense trace-lot LOT
+    dispense check-scale SHELF GRAMS --operator ID [--adjust]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
@@ -125,6 +126,9 @@ class Session:
     def call(self, srv_type, name: str, request):
         client = self.node.create_client(srv_type, name)
         if not client.wait_for_service(timeout_sec=self.timeout_s):
+            if not name.startswith("/master/"):
+                raise CliError(f"no {name} on this ROS domain (ROS_DOMAIN_ID={_domain()}) within "
+                               f"{self.timeout_s:g} s: is the device's node running and active?", EXIT_NO_CELL)
             raise _no_master(f"{name} not found", self.timeout_s)
         future = client.call_async(request)
         if not self.spin_until(future.done, self.timeout_s):
@@ -416,6 +420,17 @@ def cmd_trace_lot(args) -> int:
     return EXIT_OK
 
 
+def cmd_check_scale(args) -> int:
+    from dispense_msgs.srv import CheckScale
+
+    device = "/" + args.device.strip("/")
+    request = CheckScale.Request(reference_g=args.grams, adjust=args.adjust, operator_id=args.operator)
+    with Session(args.timeout) as session:
+        response = session.call(CheckScale, f"{device}/check_scale", request)
+    print(response.message)
+    return EXIT_OK if response.success else EXIT_ERROR
+
+
 def cmd_reassign_container(args) -> int:
     """On the cell's own files, with its master stopped: a start refuses a container that its
     cell file now describes otherwise, so that a gallipot given another medicine is never taken
@@ -619,6 +634,13 @@ def _parser() -> argparse.ArgumentParser:
     p = command("trace-lot", cmd_trace_lot, "every dose weighed from a stock lot, with its prescription and "
                 "patient (a supplier's recall)")
     p.add_argument("lot", help="the lot, as its refill named it")
+
+    p = command("check-scale", cmd_check_scale, "check a shelf's load cell against a test weight put on its "
+                "empty spoon (exit 1 when it fails: the shelf is out of service until a check passes)")
+    p.add_argument("device", help="the shelf's namespace, e.g. shelf_1")
+    p.add_argument("grams", type=float, help="the test weight's certified value")
+    p.add_argument("--operator", required=True, help="operator id")
+    p.add_argument("--adjust", action="store_true", help="set the load cell's span to the test weight first")
 
     p = command("reassign-container", cmd_reassign_container, "with the master stopped, record that containers "
                 "now hold what their cell files say (another medicine, tag or capacity), or are gone from them",

@@ -112,7 +112,8 @@ class DeviceNode(LifecycleNode):
         (dispense_common.journal), beside the master's ledger."""
         self._declare("state_dir", "runs/state", "the master's state directory; this node's journal of "
                                                  "started doses (a shelf's: and what its discharge learner "
-                                                 "learned, <node>.learner.json) is kept there")
+                                                 "learned, <node>.learner.json, and its scale checks, "
+                                                 "<node>.scale_checks.jsonl) is kept there")
         name = self.get_fully_qualified_name().strip("/").replace("/", "_")
         self.journal = DoseJournal(pathlib.Path(self.param("state_dir")) / f"{name}.doses")
         return self.journal

@@ -42,6 +42,13 @@ class TareResult:
 
 
 @dataclass(frozen=True)
+class WeighResult:
+    grams: float
+    t: float
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class DoseResult:
     grams: float  # the controller's settled load-cell reading, not the ground truth
     t: float  # discharge time until the controller stopped
@@ -92,6 +99,14 @@ class ShelfWeigherDriver(Device):
 
     def tare(self, cancel=None, timeout_s=None) -> TareResult:
         return self._run("TARE", TareResult, cancel=cancel, timeout_s=timeout_s)
+
+    def weigh(self, cancel=None, timeout_s=None) -> WeighResult:
+        """The load cell's reading once it is stable."""
+        return self._run("WEIGH", WeighResult, cancel=cancel, timeout_s=timeout_s)
+
+    def span(self, reference_g: float, cancel=None, timeout_s=None) -> WeighResult:
+        """Set the load cell's span so that what is on it reads reference_g (a test weight)."""
+        return self._run("SPAN", WeighResult, cancel=cancel, timeout_s=timeout_s, ref=f"{reference_g:.3f}")
 
     def dose(self, target_g: float, mode: str, dose_id: str, on_event=None, cancel=None,
              timeout_s=None, **params) -> DoseResult:

@@ -91,6 +91,7 @@ class LoadCell:
         self.params = params
         self.rng = rng
         self.calibration = params.counts_per_g  # the firmware's factor; calibrated exactly
+        self.span = 1.0  # the cell's sensitivity over the one it was calibrated at (see inject_span)
         self._omega = 2 * math.pi * params.natural_hz
         self._load = params.dead_load_g  # true static mass on the cell (g)
         self._y = self._load  # spring output, grams-equivalent
@@ -146,6 +147,11 @@ class LoadCell:
         """Conversions an injected spike has still to reach."""
         return self._spike_left
 
+    def inject_span(self, fraction: float) -> None:
+        """The cell now gives `fraction` more output per gram than when it was calibrated (an
+        overload, a knock or ageing of the gauges), so every load reads that much heavy."""
+        self.span *= 1.0 + fraction
+
     def inject_drift(self, g_per_s: float) -> None:
         self._drift_rate = self.params.zero_drift_g_per_s + g_per_s
 
@@ -191,7 +197,7 @@ class LoadCell:
         self.new_samples += 1
 
     def _to_counts(self, grams: float) -> int:
-        raw = round(self.params.offset_counts + grams * self.params.counts_per_g)
+        raw = round(self.params.offset_counts + grams * self.params.counts_per_g * self.span)
         return int(min(max(raw, -(2 ** (ADC_BITS - 1))), 2 ** (ADC_BITS - 1) - 1))
 
     # --- readout ------------------------------------------------------------------------

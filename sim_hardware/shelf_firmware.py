@@ -67,7 +67,7 @@ class ShelfFirmware(FirmwareCore):
         self.commands.update({
             "ID": self._cmd_id, "STATUS": self._cmd_status, "HOME": self._cmd_home, "MOVE": self._cmd_move,
             "EXTEND": self._cmd_extend, "RETRACT": self._cmd_retract, "TARE": self._cmd_tare,
-            "DOSE": self._cmd_dose, "POUR": self._cmd_pour, "RATE": self._cmd_rate, "TAG": self._cmd_tag,
+            "WEIGH": self._cmd_weigh, "SPAN": self._cmd_span, "DOSE": self._cmd_dose, "POUR": self._cmd_pour, "RATE": self._cmd_rate, "TAG": self._cmd_tag,
         })
 
     # --- state --------------------------------------------------------------------------
@@ -220,6 +220,15 @@ class ShelfFirmware(FirmwareCore):
         self._check_idle()
         return self.start(_TareJob(req_id, self, self.command_rng()))
 
+    def _cmd_weigh(self, req_id, args):
+        self._check_idle()
+        return self.start(_WeighJob(req_id, self, self.command_rng()))
+
+    def _cmd_span(self, req_id, args):
+        reference = arg_float(args, "ref", lo=1.0, hi=self.cell.params.capacity_g)
+        self._check_idle()
+        return self.start(_SpanJob(req_id, self, self.command_rng(), reference))
+
     def _cmd_dose(self, req_id, args):
         target = arg_float(args, "target", lo=0.01, hi=200.0)
         mode = arg_choice(args, "mode", tuple(discharge.CONTROLLERS), discharge.ConstantSpeed.name)
@@ -300,6 +309,10 @@ class ShelfFirmware(FirmwareCore):
             self.placement[a - 1], self.placement[b - 1] = self.placement[b - 1], self.placement[a - 1]
         elif kind == "tag_unreadable":
             self.unreadable.add(int(params.get("slot", self.slot())))
+        elif kind == "loadcell_span":
+            self.cell.inject_span(params.get("fraction", 0.01))
+        elif kind == "test_weight":  # not a fault: a person puts a test weight on the spoon (< 0: takes it off)
+            self.cell.add_mass(params["grams"])
         elif kind == "spoon_emptied":  # not a fault: a person empties the spoon by hand
             self._truth.append({"dose": "", "destination": "by hand", "true_g": self.spoon_g,
                                 "shelf": self.shelf, "t": self.sim_time})
@@ -340,20 +353,54 @@ class _CellJob(Job):
         raise NotImplementedError
 
 
-class _TareJob(_CellJob):
+class _WeighJob(_CellJob):
+    """WEIGH: the reading once it is stable; TARE and SPAN act on it."""
+
+    name = "WEIGH"
+
     def __init__(self, req_id, fw, rng):
-        super().__init__(req_id, "TARE", fw, rng)
+        super().__init__(req_id, self.name, fw, rng)
         self.gate = discharge.StableReading(window_s=0.5, band_g=0.02)
 
     def on_sample(self, t_rel, counts, grams):
         if self.gate.push(t_rel, grams):
-            cell = self.fw.cell
-            zero = cell.counts_of(self.gate.value)
-            cell.tare(zero)
-            return [self.done({"grams": "0.00", "counts": f"{zero:.0f}", "t": f"{t_rel:.3f}"})]
+            return self.settled(t_rel, self.gate.value)
         if t_rel >= TARE_TIMEOUT_S:
-            return [self.error(errors.UNSTABLE_READING)]
+            return [self.error(errors.UNSTABLE_READING, fields={"grams": f"{grams:.2f}"})]
         return []
+
+    def settled(self, t_rel: float, grams: float) -> list[Event]:
+        res = self.fw.cell.params.resolution_g
+        return [self.done({"grams": f"{round(grams / res) * res:.2f}", "t": f"{t_rel:.3f}"})]
+
+
+class _TareJob(_WeighJob):
+    name = "TARE"
+
+    def settled(self, t_rel, grams):
+        cell = self.fw.cell
+        zero = cell.counts_of(grams)
+        cell.tare(zero)
+        return [self.done({"grams": "0.00", "counts": f"{zero:.0f}", "t": f"{t_rel:.3f}"})]
+
+
+class _SpanJob(_WeighJob):
+    """SPAN ref=: the test weight of `reference` grams on the tared spoon sets the calibration
+    factor, so that it reads `reference` (what a service engineer does after a failed check)."""
+
+    name = "SPAN"
+
+    def __init__(self, req_id, fw, rng, reference: float):
+        super().__init__(req_id, fw, rng)
+        self.reference = reference
+
+    def settled(self, t_rel, grams):
+        # assumption: a cell 20 % off is broken or has no weight on it, not one to adjust
+        if not 0.8 <= grams / self.reference <= 1.2:
+            return [self.error(errors.OUT_OF_RANGE, f"reads {grams:.2f} g for a {self.reference:g} g test weight: "
+                                                    "not adjusted", {"grams": f"{grams:.2f}"})]
+        self.fw.cell.calibration *= grams / self.reference
+        return [self.done({"grams": f"{self.reference:.2f}", "was": f"{grams:.2f}", "t": f"{t_rel:.3f}"})]
 
 
 class _DoseJob(_CellJob):

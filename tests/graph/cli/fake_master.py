@@ -19,7 +19,7 @@ from unique_identifier_msgs.msg import UUID
 
 from dispense_msgs.action import DispenseFromGallipot
 from dispense_msgs.msg import DoseRecord, InventoryItem, Prescription, PrescriptionStatus
-from dispense_msgs.srv import CancelPrescription, GetInventory, Refill, TraceLot
+from dispense_msgs.srv import CancelPrescription, CheckScale, GetInventory, Refill, TraceLot
 
 # The master's QoS (master_node/node.py).
 LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -49,6 +49,7 @@ class FakeMaster(Node):
         self.create_service(GetInventory, "~/get_inventory", self.get_inventory)
         self.create_service(Refill, "~/refill", self.refill)
         self.create_service(TraceLot, "~/trace_lot", self.trace_lot)
+        self.create_service(CheckScale, "/shelf_1/check_scale", self.check_scale)  # a shelf's, stood in for
         self.create_service(CancelPrescription, "~/cancel_prescription", self.cancel)
         self.steps: list = []  # what to publish next, one per timer tick
         self.seen: set[str] = set()
@@ -81,6 +82,13 @@ class FakeMaster(Node):
         response.records[0].end.sec = 1798000000
         response.patients = ["Patient/7", ""]
         response.success, response.message = True, "lot L-100: 2 dose(s), 5.5 g, in 2 prescription(s) for 1 named patient(s)"
+        return response
+
+    def check_scale(self, request, response):
+        reading = request.reference_g if request.adjust else request.reference_g * 1.01
+        response.success, response.reading_g, response.tolerance_g = request.adjust, reading, 0.1
+        response.message = (f"shelf 1: test weight {request.reference_g:.2f} g read {reading:.2f} g (within 0.10 g): "
+                            f"{'passed' if request.adjust else 'FAILED'} (by {request.operator_id})")
         return response
 
     def cancel(self, request, response):

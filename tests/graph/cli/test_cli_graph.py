@@ -1,5 +1,5 @@
-"""`dispense inventory`, `refill`, `trace-lot`, `cancel`, `submit [--watch]`, `watch` and `record` +
-`report` against a stand-in master over DDS.
+"""`dispense inventory`, `refill`, `trace-lot`, `check-scale`, `cancel`, `submit [--watch]`, `watch` and
+`record` + `report` against a stand-in master (and shelf service) over DDS.
 
 The stand-in (fake_master.py) runs in its own process on this test's own ROS_DOMAIN_ID; every
 `dispense` run is a separate process with a bounded lifetime, stopped by its PID.
@@ -101,6 +101,14 @@ def test_trace_lot_lists_each_dose_with_its_prescription_and_patient(master):
     assert lines[-1] == "lot L-100: 2 dose(s), 5.5 g, in 2 prescription(s) for 1 named patient(s)"
     unknown = dispense(master, "trace-lot", "L-1")
     assert unknown.returncode == 0 and unknown.stdout.strip() == "lot L-1: no dose was weighed from it"
+
+
+def test_check_scale_prints_the_shelfs_answer_and_exits_1_when_the_check_fails(master):
+    failed = dispense(master, "check-scale", "shelf_1", "100", "--operator", "op1")
+    assert failed.returncode == cli.EXIT_ERROR
+    assert failed.stdout.strip() == "shelf 1: test weight 100.00 g read 101.00 g (within 0.10 g): FAILED (by op1)"
+    adjusted = dispense(master, "check-scale", "/shelf_1", "100", "--operator", "op1", "--adjust")
+    assert adjusted.returncode == 0 and adjusted.stdout.strip().endswith("passed (by op1)")
 
 
 def test_cancel_sends_the_operator_and_reason_and_exits_on_a_refusal(master, tmp_path):

@@ -1,0 +1,52 @@
+"""A shelf's scale check: a load cell whose span has moved fails against a test weight and takes
+the shelf out of service; adjusted to the weight it passes, and the shelf serves again once the
+weight is off the spoon. A restarted shelf whose last check on record failed stays out of
+service. One shelf node over the simulated shelf controller in process, on a domain of its own."""
+import pytest
+
+from dispense_common import scale_check
+from dispense_msgs.msg import DeviceStatus
+from dispense_msgs.srv import CheckScale
+from shelf_weigher_node.node import ShelfWeigherNode
+from tests.graph.sim_device import active_device
+from tests.ros_graph import wait_until
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def check(shelf, grams: float, adjust: bool = False):
+    return shelf._check_scale(CheckScale.Request(reference_g=grams, adjust=adjust, operator_id="op_wu"),
+                              CheckScale.Response())
+
+
+def test_a_load_cell_out_of_span_fails_its_check_until_adjusted_to_the_test_weight(tmp_path):
+    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0) as shelf:
+        firmware = shelf.backend.firmware
+        firmware.inject("loadcell_span", fraction=0.01)  # the cell reads 1 % heavy since ...
+        shelf.driver.tare()  # ... before the last dose tared the spoon
+        shelf._spoon.tared()
+        assert not check(shelf, 20.0).success, "below 5 % of the 1 kg cell"
+        firmware.inject("test_weight", grams=100.0)
+        failed = check(shelf, 100.0)
+        assert not failed.success and failed.reading_g == pytest.approx(101.0, abs=0.05)
+        assert failed.tolerance_g == pytest.approx(0.1)
+        assert failed.message.endswith("(within 0.10 g): FAILED (by op_wu)")
+        assert shelf.state == DeviceStatus.FAULT and "out of tolerance" in shelf.last_error
+
+        adjusted = check(shelf, 100.0, adjust=True)
+        assert adjusted.success and adjusted.reading_g == pytest.approx(100.0, abs=0.03), adjusted.message
+        assert "adjusted from 101.0" in adjusted.message and "out of tolerance" not in shelf.last_error
+        firmware.inject("test_weight", grams=-100.0)
+        assert wait_until(lambda: shelf.state != DeviceStatus.FAULT, 30.0), shelf.last_error
+        assert "passed" in shelf.diagnostic_values()["last scale check"]
+        checks = (tmp_path / "shelf_1_shelf_weigher.scale_checks.jsonl").read_text().splitlines()
+        assert len(checks) == 2 and '"passed": false' in checks[0] and '"passed": true' in checks[1]
+        shelf.trigger_deactivate()
+
+
+def test_a_shelf_whose_last_check_failed_stays_out_of_service_after_a_restart(tmp_path):
+    scale_check.CheckLog(tmp_path / "shelf_1_shelf_weigher.scale_checks.jsonl").add(
+        scale_check.ScaleCheck(100.0, 100.4, 0.1, "op_wu", None, 1.0))
+    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0) as shelf:
+        assert shelf.state == DeviceStatus.FAULT and "read 100.40 g" in shelf.last_error
+        shelf.trigger_deactivate()
