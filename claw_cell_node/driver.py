@@ -111,6 +111,10 @@ class ClawDriver(Device):
     def tare(self, cancel=None, timeout_s=None) -> Completion:
         return self._run("TARE", Completion, cancel=cancel, timeout_s=timeout_s)
 
+    def span(self, reference_g: float, cancel=None, timeout_s=None) -> Weighing:
+        """Set the pan load cell's span so that what is on it reads reference_g (a test weight)."""
+        return self._run("SPAN", Weighing, cancel=cancel, timeout_s=timeout_s, ref=f"{reference_g:.3f}")
+
     def pour(self, packet: int, dose_id: str = "", cancel=None, timeout_s=None) -> Completion:
         """Tip the pan's contents into herb packet `packet` on the turntable."""
         return self._run("POUR", Completion, cancel=cancel, timeout_s=timeout_s, packet=packet, dose=dose_id)

@@ -17,7 +17,8 @@ refined with every grasp and stored back in the master's database after the herb
 A packet that fails leaves what it weighed on the pan (claw_cell_node.packets): the cell then
 publishes FAULT, so the master sends it nothing, until the pan weighs empty again. The pan's
 telemetry marks a reading stable only after a WEIGH, so where a shelf watches its resting spoon's
-telemetry, this node weighs the pan every `recheck_period_s` meanwhile.
+telemetry, this node weighs the pan every `recheck_period_s` meanwhile. Service check_scale: the
+pan's load cell against a test weight between packets (dispense_tools.scale_service).
 """
 import json
 import pathlib
@@ -44,6 +45,7 @@ from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import ClawCalibration, WeightReading
 from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibration
 from dispense_tools.device_node import TELEMETRY, DeviceNode
+from dispense_tools.scale_service import ScaleChecks
 from dispense_tools.spin import spin_until_signal
 from master_node.formulary import DATA_DIR
 
@@ -69,6 +71,10 @@ class ClawCellNode(DeviceNode):
         self._declare("telemetry_hz", 5.0, "pan weight telemetry to the host while it works, Hz")
         self._declare("recheck_period_s", 2.0, "while a failure has left herbs on the pan or in the claw: "
                                                "how often the pan is weighed again, wall seconds")
+        self._declare("load_cell_capacity_g", 5000.0, "the pan's load cell capacity (herb paper §2.1: TAL220, "
+                      "5 kg): a scale check takes test weights of 5-100 % of it")
+        self._declare("load_cell_resolution_g", 0.1, "the pan reading's display step, the finest tolerance of a "
+                      "scale check")
         self._declare("drawer_idle_close_s", 60.0, "a drawer left open by a herb whose next packet has not come "
                                                    "for this long is closed, the claw's herbs put back, wall seconds")
         self._declare("signer_id", "claw_cell", "the id the master trusts this cell's key under")
@@ -93,6 +99,8 @@ class ClawCellNode(DeviceNode):
         self.packets = PacketFiller(None, self._locate, self.slots, self.journal, self.calibrations.model,
                                     self.calibrations.store, self._log)
         self.watch_stock(drawer_prefix(self.get_namespace()))
+        self.scale = ScaleChecks(self, self._busy, lambda: self.driver.weigh().grams, lambda g: self.driver.span(g),
+                                 "claw cell", group)
         self.create_timer(self.param("recheck_period_s"), self._recheck, clock=Clock(clock_type=ClockType.STEADY_TIME),
                           callback_group=MutuallyExclusiveCallbackGroup())
 
@@ -104,6 +112,7 @@ class ClawCellNode(DeviceNode):
         self.packets.driver = self.driver  # the driver of this configuration
         self.driver.set_telemetry(self.param("telemetry_hz"), self.param("idle_telemetry_hz"))
         self.driver.home()
+        self.scale.judge_last()
         self._server = ActionServer(
             self, FillPacketWithHerb, "fill_packet_with_herb", execute_callback=self._execute,
             goal_callback=lambda _: GoalResponse.ACCEPT if self.serving else GoalResponse.REJECT,
@@ -127,7 +136,8 @@ class ClawCellNode(DeviceNode):
 
     def diagnostic_values(self):
         herb = self.packets.herb  # once: an action thread may end the herb meanwhile
-        return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none"}
+        return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none",
+                "last scale check": self.scale.last_text()}
 
     def _log(self, level: str, text: str) -> None:
         log_at(self.get_logger(), level, text)

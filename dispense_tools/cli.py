@@ -8,7 +8,7 @@
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense trace-lot LOT
-    dispense check-scale SHELF GRAMS --operator ID [--adjust]
+    dispense check-scale DEVICE GRAMS --operator ID [--adjust]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
@@ -635,9 +635,10 @@ def _parser() -> argparse.ArgumentParser:
                 "patient (a supplier's recall)")
     p.add_argument("lot", help="the lot, as its refill named it")
 
-    p = command("check-scale", cmd_check_scale, "check a shelf's load cell against a test weight put on its "
-                "empty spoon (exit 1 when it fails: the shelf is out of service until a check passes)")
-    p.add_argument("device", help="the shelf's namespace, e.g. shelf_1")
+    p = command("check-scale", cmd_check_scale, "check a shelf's (or the claw cell's) load cell against a test "
+                "weight put on its empty spoon (pan); exit 1 when it fails: the device is out of service until "
+                "a check passes")
+    p.add_argument("device", help="the device's namespace: shelf_1, ..., or claw_cell")
     p.add_argument("grams", type=float, help="the test weight's certified value")
     p.add_argument("--operator", required=True, help="operator id")
     p.add_argument("--adjust", action="store_true", help="set the load cell's span to the test weight first")

@@ -6,8 +6,8 @@ agree, powder paper Fig. 24), read the gallipot's identity tag, extend the platf
 into the spoon until the target, retract, return to the lift position, wait for the bowl, pour.
 The sequence itself is shelf_weigher_node.sequence (ROS-free); this file adapts it to ROS.
 
-Service check_scale: the spoon's load cell against a test weight (dispense_common.scale_check),
-between doses. A failed check takes the shelf out of service until a check passes.
+Service check_scale: the spoon's load cell against a test weight between doses
+(dispense_tools.scale_service). A failed check takes the shelf out of service until one passes.
 """
 import threading
 import time
@@ -19,13 +19,12 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from dispense_common import errors, scale_check
-from dispense_common.errors import DeviceError
 from dispense_msgs.action import BringBowlToShelf, DispenseFromGallipot
 from dispense_msgs.msg import AxisState, WeightReading
-from dispense_msgs.srv import CheckScale, ReleaseBowl
+from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.action_client import ActionClient
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
+from dispense_tools.scale_service import ScaleChecks
 from dispense_tools.spin import spin_until_signal
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
 from shelf_weigher_node.learner_file import LearnerFile
@@ -59,8 +58,6 @@ class ShelfWeigherNode(DeviceNode):
         # Beside the journal and named as it is: what this shelf has learned of its powders.
         self._learner_file = LearnerFile(self.journal.path.with_suffix(".learner.json"), self.get_logger())
         self.watch_stock(self.get_namespace().strip("/") + "/")  # its gallipots: "[cell/]shelf_N/slot_K"
-        self._checks = scale_check.CheckLog(self.journal.path.with_suffix(".scale_checks.jsonl"))
-        self._last_check = self._checks.last()
 
         group = ReentrantCallbackGroup()
         self._weight_pub = self.create_publisher(WeightReading, "weight", TELEMETRY)
@@ -72,9 +69,12 @@ class ShelfWeigherNode(DeviceNode):
         lift = self._param_str("lift_namespace")
         self._lift = ActionClient(self, BringBowlToShelf, f"{lift}/bring_bowl_to_shelf", callback_group=group)
         self._release = self.create_client(ReleaseBowl, f"{lift}/release_bowl", callback_group=group)
-        self.create_service(CheckScale, "check_scale", self._check_scale, callback_group=group)
         self._busy = threading.Lock()
         self._spoon = SpoonWatch()
+        # Its zero is the spoon watch's empty reading: the drift since the last dose's tare is followed.
+        self.scale = ScaleChecks(self, self._busy, lambda: self.driver.weigh().grams - self._spoon.zero_g,
+                                 lambda g: self.driver.span(g + self._spoon.zero_g), f"shelf {self.param('shelf')}",
+                                 group)
         self._group = group
         self.sequence = None
         self._server = None
@@ -94,8 +94,7 @@ class ShelfWeigherNode(DeviceNode):
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
         self.clear_fault("platform", f"shelf {self.param('shelf')}: homed again, its platform in")
-        if self._last_check is not None:
-            self._judge(self._last_check)
+        self.scale.judge_last()
         self.driver.set_rates(sps=self.param("sample_rate_sps"), telemetry_hz=self.param("telemetry_hz"),
                               idle_telemetry_hz=self.param("idle_telemetry_hz"))
         # The action exists only while the shelf is active, so a client waiting for the
@@ -146,49 +145,9 @@ class ShelfWeigherNode(DeviceNode):
         elif turned is False:
             self.clear_fault("spoon", f"shelf {shelf}: the spoon reads empty again")
 
-    def _check_scale(self, request, response):
-        """Weigh the test weight on the spoon between doses (the spoon watch's empty reading is
-        the zero), adjusting the span first when asked; keep the check, and serve only while the
-        last one passed."""
-        shelf = self.param("shelf")
-        if self.driver is None or not self._busy.acquire(blocking=False):
-            response.success, response.message = False, (
-                f"shelf {shelf}: not configured, or dispensing: check the scale between doses")
-            return response
-        try:
-            zero = self._spoon.zero_g
-            check = scale_check.run(lambda: self.driver.weigh().grams - zero, lambda g: self.driver.span(g + zero),
-                                    request.reference_g, request.adjust, self.param("load_cell_capacity_g"),
-                                    self.param("load_cell_resolution_g"), request.operator_id)
-        except (DeviceError, ValueError) as exc:
-            response.success, response.message = False, f"shelf {shelf}: no scale check: {exc}"
-            return response
-        finally:
-            self._busy.release()
-        self._checks.add(check)
-        self._last_check = check
-        response.success, response.reading_g, response.tolerance_g = check.passed, check.reading_g, check.tolerance_g
-        response.message = self._judge(check)
-        self.get_logger().info(response.message)
-        return response
-
-    def _judge(self, check: scale_check.ScaleCheck) -> str:
-        """Serve only while the last scale check on record passed (a restarted node too)."""
-        text = f"shelf {self.param('shelf')}: {check.text()} (by {check.operator_id})"
-        if check.passed:
-            self.clear_fault("scale", text)
-        else:
-            self.raise_fault("scale", errors.LOADCELL_FAULT, (
-                f"{text}: the load cell is out of tolerance; adjust it with the test weight "
-                "(dispense check-scale ... --adjust) or have it serviced; the shelf serves again once a check "
-                "passes"))
-        return text
-
     def diagnostic_values(self):
         values = {"shelf": str(self.param("shelf")), "controller": self._param_str("controller")}
-        last = self._last_check
-        values["last scale check"] = (time.strftime("%Y-%m-%d %H:%M ", time.localtime(last.time)) + last.text()
-                                      if last else "none on record")
+        values["last scale check"] = self.scale.last_text()
         if self.sequence is not None:
             values["last dose"] = self.sequence.last_summary
             values["weight stable"] = str(self.sequence.weight_stable)

@@ -181,6 +181,7 @@ class ClawFirmware:
             "OPEN": ("arm", self._open), "CLOSE": ("arm", self._close), "GRASP": ("arm", self._grasp),
             "PLACE": ("arm", self._place), "REMOVE": ("arm", self._remove), "RETURN": ("arm", self._return),
             "WEIGH": ("pan", self._weigh), "POUR": ("pan", self._pour), "TARE": ("pan", self._tare),
+            "SPAN": ("pan", self._span),
         }
         if name not in long_commands:
             raise FirmwareError(errors.UNKNOWN_COMMAND, f"unknown command {name}")
@@ -237,6 +238,12 @@ class ClawFirmware:
                 d.physics.put_back(portion, DRAWER_W_MM / 2, DRAWER_L_MM / 2, spread_mm=40.0)
         elif kind == "level":
             self._physical(params["drawer"]).physics.level()
+        elif kind == "loadcell_span":
+            self._cell_to(self._t)
+            self.cell.inject_span(float(params.get("fraction", 0.01)))
+        elif kind == "test_weight":  # not a fault: a person puts a test weight on the pan (< 0: takes it off)
+            self._cell_to(self._t)
+            self.cell.add_mass(float(params["grams"]))
         elif kind == "pan_emptied":  # not a fault: a person takes the herbs off the pan by hand
             pan, self.world.pan = self.world.pan, None
             if pan is not None and len(pan):
@@ -689,6 +696,16 @@ class ClawFirmware:
             self.cell.tare(counts)
             self._last_weigh = (0.0, True)
             return {}
+        return run()
+
+    def _span(self, args):
+        reference = arg_float(args, "ref", lo=1.0, hi=self.cell.params.capacity_g)
+
+        def run():
+            grams, _ = yield from self._settled()
+            self.cell.adjust_span(grams, reference)
+            self._last_weigh = (reference, True)
+            return {"grams": _f(reference), "stable": "1", "was": _f(grams)}
         return run()
 
     def _pour(self, args):

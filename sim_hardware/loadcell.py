@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dispense_common import errors
+from dispense_common.errors import FirmwareError
+
 STANDARD_G = 9.80665
 ADC_BITS = 24
 # HX711 datasheet: channel A at gain 128 spans +-0.5 * AVDD / 128, i.e. 2^24 counts over
@@ -151,6 +154,15 @@ class LoadCell:
         """The cell now gives `fraction` more output per gram than when it was calibrated (an
         overload, a knock or ageing of the gauges), so every load reads that much heavy."""
         self.span *= 1.0 + fraction
+
+    def adjust_span(self, reading_g: float, reference_g: float) -> None:
+        """The firmware's span calibration (SPAN): the load now read as reading_g is a test weight
+        of reference_g, so the factor is scaled to read it so. Raises FirmwareError OUT_OF_RANGE for
+        a reading so far off (assumption: 20 %) that the cell is broken or holds no test weight."""
+        if not 0.8 <= reading_g / reference_g <= 1.2:
+            raise FirmwareError(errors.OUT_OF_RANGE, f"reads {reading_g:.2f} g for a {reference_g:g} g test weight: "
+                                                     "not adjusted")
+        self.calibration *= reading_g / reference_g
 
     def inject_drift(self, g_per_s: float) -> None:
         self._drift_rate = self.params.zero_drift_g_per_s + g_per_s

@@ -395,11 +395,10 @@ class _SpanJob(_WeighJob):
         self.reference = reference
 
     def settled(self, t_rel, grams):
-        # assumption: a cell 20 % off is broken or has no weight on it, not one to adjust
-        if not 0.8 <= grams / self.reference <= 1.2:
-            return [self.error(errors.OUT_OF_RANGE, f"reads {grams:.2f} g for a {self.reference:g} g test weight: "
-                                                    "not adjusted", {"grams": f"{grams:.2f}"})]
-        self.fw.cell.calibration *= grams / self.reference
+        try:
+            self.fw.cell.adjust_span(grams, self.reference)
+        except FirmwareError as exc:
+            return [self.error(exc.code, exc.text, {"grams": f"{grams:.2f}"})]
         return [self.done({"grams": f"{self.reference:.2f}", "was": f"{grams:.2f}", "t": f"{t_rel:.3f}"})]
 
 

@@ -1,9 +1,11 @@
 """A shelf's scale check: a load cell whose span has moved fails against a test weight and takes
 the shelf out of service; adjusted to the weight it passes, and the shelf serves again once the
 weight is off the spoon. A restarted shelf whose last check on record failed stays out of
-service. One shelf node over the simulated shelf controller in process, on a domain of its own."""
+service. The claw cell's pan is checked the same way. One device node over its simulated
+controller in process, on a domain of its own."""
 import pytest
 
+from claw_cell_node.node import ClawCellNode
 from dispense_common import scale_check
 from dispense_msgs.msg import DeviceStatus
 from dispense_msgs.srv import CheckScale
@@ -14,9 +16,9 @@ from tests.ros_graph import wait_until
 pytestmark = pytest.mark.timeout(120)
 
 
-def check(shelf, grams: float, adjust: bool = False):
-    return shelf._check_scale(CheckScale.Request(reference_g=grams, adjust=adjust, operator_id="op_wu"),
-                              CheckScale.Response())
+def check(device, grams: float, adjust: bool = False):
+    return device.scale._check(CheckScale.Request(reference_g=grams, adjust=adjust, operator_id="op_wu"),
+                               CheckScale.Response())
 
 
 def test_a_load_cell_out_of_span_fails_its_check_until_adjusted_to_the_test_weight(tmp_path):
@@ -50,3 +52,21 @@ def test_a_shelf_whose_last_check_failed_stays_out_of_service_after_a_restart(tm
     with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0) as shelf:
         assert shelf.state == DeviceStatus.FAULT and "read 100.40 g" in shelf.last_error
         shelf.trigger_deactivate()
+
+
+def test_the_claw_cells_pan_is_checked_and_adjusted_the_same_way(tmp_path):
+    with active_device(ClawCellNode, "/claw_cell", "claw_cell", tmp_path, sim_rate=60.0) as cell:
+        firmware = cell.backend.firmware
+        firmware.inject("loadcell_span", fraction=-0.02)  # the pan's cell reads 2 % light since ...
+        cell.driver.tare()  # ... before the last packet
+        assert "take one of 250 to 5000 g" in check(cell, 100.0).message
+        firmware.inject("test_weight", grams=500.0)
+        failed = check(cell, 500.0)
+        assert not failed.success and failed.reading_g == pytest.approx(490.0, abs=0.3)
+        assert cell.state == DeviceStatus.FAULT and "out of tolerance" in cell.last_error
+        adjusted = check(cell, 500.0, adjust=True)
+        assert adjusted.success and adjusted.tolerance_g == pytest.approx(0.5), adjusted.message
+        firmware.inject("test_weight", grams=-500.0)
+        assert cell.state != DeviceStatus.FAULT and "passed" in cell.diagnostic_values()["last scale check"]
+        assert abs(cell.driver.weigh().grams) <= 0.3
+        cell.trigger_deactivate()

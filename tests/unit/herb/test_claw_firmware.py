@@ -346,3 +346,18 @@ def test_a_person_empties_the_pan_and_the_claw_by_hand(host):
     assert host.fw.handle(0, "STATUS", {})["holding"] == "0"
     assert [(t["destination"], t["true_g"]) for t in host.fw.truth()] == [
         ("by hand", pytest.approx(on_pan, abs=1e-3)), ("by hand", pytest.approx(in_claw, abs=1e-3))]
+
+
+def test_span_sets_the_pan_to_read_a_test_weight_and_refuses_an_empty_pan():
+    h = Host()
+    h.run("TARE")
+    with pytest.raises(FirmwareError) as refused:
+        h.run("SPAN", ref=500)
+    assert refused.value.code == errors.OUT_OF_RANGE and "for a 500 g test weight: not adjusted" in refused.value.text
+    h.fw.inject("loadcell_span", fraction=0.03)
+    h.run("TARE")
+    h.fw.inject("test_weight", grams=500.0)
+    assert float(h.run("WEIGH")["grams"]) == pytest.approx(515.0, abs=0.3)
+    done = h.run("SPAN", ref=500)
+    assert float(done["grams"]) == 500.0 and float(done["was"]) == pytest.approx(515.0, abs=0.3)
+    assert float(h.run("WEIGH")["grams"]) == pytest.approx(500.0, abs=0.2)

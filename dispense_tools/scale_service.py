@@ -1,0 +1,66 @@
+"""A device node's check_scale service (dispense_msgs/srv/CheckScale): its load cell against a
+test weight between goals (dispense_common.scale_check), kept beside its dose journal. A failed
+check is a fault of the device, which serves again once a check passes; a restarted node whose
+last check on record failed stays out of service."""
+import threading
+import time
+from typing import Callable
+
+from dispense_common import errors, scale_check
+from dispense_common.errors import DeviceError
+from dispense_msgs.srv import CheckScale
+
+
+class ScaleChecks:
+    """`weigh()` is the settled reading of the load cell, tared empty; `span(g)` sets its span so
+    that the load on it reads g; `busy` is the lock the node holds while it dispenses; `label`
+    names the device in messages ("shelf 1"). The node declares load_cell_capacity_g and
+    load_cell_resolution_g."""
+
+    def __init__(self, node, busy: threading.Lock, weigh: Callable[[], float], span: Callable[[float], None],
+                 label: str, callback_group=None):
+        self.node, self.busy, self.weigh, self.span, self.label = node, busy, weigh, span, label
+        self.log = scale_check.CheckLog(node.journal.path.with_suffix(".scale_checks.jsonl"))
+        self.last = self.log.last()
+        node.create_service(CheckScale, "check_scale", self._check, callback_group=callback_group)
+
+    def judge_last(self) -> None:
+        """At activation: out of service if the last check on record failed."""
+        if self.last is not None:
+            self._judge(self.last)
+
+    def last_text(self) -> str:
+        if self.last is None:
+            return "none on record"
+        return time.strftime("%Y-%m-%d %H:%M ", time.localtime(self.last.time)) + self.last.text()
+
+    def _check(self, request, response):
+        if self.node.driver is None or not self.busy.acquire(blocking=False):
+            response.success, response.message = False, (
+                f"{self.label}: not configured, or dispensing: check the scale between goals")
+            return response
+        try:
+            check = scale_check.run(self.weigh, self.span, request.reference_g, request.adjust,
+                                    self.node.param("load_cell_capacity_g"), self.node.param("load_cell_resolution_g"),
+                                    request.operator_id)
+        except (DeviceError, ValueError) as exc:
+            response.success, response.message = False, f"{self.label}: no scale check: {exc}"
+            return response
+        finally:
+            self.busy.release()
+        self.log.add(check)
+        self.last = check
+        response.success, response.reading_g, response.tolerance_g = check.passed, check.reading_g, check.tolerance_g
+        response.message = self._judge(check)
+        self.node.get_logger().info(response.message)
+        return response
+
+    def _judge(self, check: scale_check.ScaleCheck) -> str:
+        text = f"{self.label}: {check.text()} (by {check.operator_id})"
+        if check.passed:
+            self.node.clear_fault("scale", text)
+        else:
+            self.node.raise_fault("scale", errors.LOADCELL_FAULT, (
+                f"{text}: the load cell is out of tolerance; adjust it with the test weight (dispense check-scale "
+                "... --adjust) or have it serviced; it serves again once a check passes"))
+        return text
