@@ -24,6 +24,7 @@ class ScaleCheck:
     operator_id: str
     adjusted_from_g: float | None = None  # the reading before the span was set again
     time: float = 0.0
+    request_id: str = ""  # the operator's request, single-use when signed
 
     @property
     def passed(self) -> bool:
@@ -41,7 +42,8 @@ def tolerance_g(reference_g: float, resolution_g: float) -> float:
 
 
 def run(weigh: Callable[[], float], set_span: Callable[[float], None], reference_g: float, adjust: bool,
-        capacity_g: float, resolution_g: float, operator_id: str, clock: Callable[[], float] = time.time) -> ScaleCheck:
+        capacity_g: float, resolution_g: float, operator_id: str, clock: Callable[[], float] = time.time,
+        request_id: str = "") -> ScaleCheck:
     """Check (and with `adjust`, first set the span to) the test weight now on the cell.
     `weigh()` is the settled reading of the empty-tared cell, `set_span(g)` sets the controller's
     span so that the load on it reads g. Raises ValueError for a test weight USP <41> does not take."""
@@ -56,7 +58,7 @@ def run(weigh: Callable[[], float], set_span: Callable[[float], None], reference
     if adjust:
         before = weigh()
         set_span(reference_g)
-    return ScaleCheck(reference_g, weigh(), tolerance, operator_id, before, clock())
+    return ScaleCheck(reference_g, weigh(), tolerance, operator_id, before, clock(), request_id)
 
 
 class CheckLog:
@@ -72,12 +74,20 @@ class CheckLog:
             f.flush()
             os.fsync(f.fileno())
 
-    def last(self) -> ScaleCheck | None:
+    def checks(self) -> list[ScaleCheck]:
         if not self.path.exists():
-            return None
-        lines = [line for line in self.path.read_text(encoding="utf-8").splitlines() if line.strip()]
-        if not lines:
-            return None
-        fields = json.loads(lines[-1])
-        fields.pop("passed", None)
-        return ScaleCheck(**fields)
+            return []
+        out = []
+        for line in self.path.read_text(encoding="utf-8").splitlines():
+            if line.strip():
+                fields = json.loads(line)
+                fields.pop("passed", None)
+                out.append(ScaleCheck(**fields))
+        return out
+
+    def last(self) -> ScaleCheck | None:
+        checks = self.checks()
+        return checks[-1] if checks else None
+
+    def knows_request(self, request_id: str) -> bool:
+        return any(c.request_id == request_id for c in self.checks())

@@ -65,10 +65,11 @@ SCHEMAS: dict[str, dict] = {
     "calibrate": {"calibration": _CALIBRATION, "operator_id": str, "request_id": str},
     "exchange_bowl": {"cell": str, "prescription_id": str, "operator_id": str, "request_id": str},
     "cancel": {"prescription_id": str, "operator_id": str, "reason": str, "request_id": str},
+    "check_scale": {"device": str, "reference_g": float, "adjust": bool, "operator_id": str, "request_id": str},
 }
 # Which field names the signer of each kind.
 SIGNER_FIELD = {"prescription": "signer", "refill": "operator_id", "calibrate": "operator_id",
-                "exchange_bowl": "operator_id", "cancel": "operator_id"}
+                "exchange_bowl": "operator_id", "cancel": "operator_id", "check_scale": "operator_id"}
 
 
 class AuthError(Exception):
@@ -180,7 +181,7 @@ def signed(fields: Mapping, private_key: Ed25519PrivateKey, signer_id: str,
 
 # What makes a signed message single-use: a prescription's id, an operator request's request_id.
 NONCE_FIELD = {"prescription": "id", "refill": "request_id", "calibrate": "request_id",
-               "exchange_bowl": "request_id", "cancel": "request_id"}
+               "exchange_bowl": "request_id", "cancel": "request_id", "check_scale": "request_id"}
 
 
 def nonce(fields: Any, kind: str = "prescription") -> str:

@@ -8,7 +8,7 @@
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense trace-lot LOT
-    dispense check-scale DEVICE GRAMS --operator ID [--adjust]
+    dispense check-scale DEVICE GRAMS --operator ID [--adjust] [--sign KEY]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
     dispense record -o DIR [TOPIC ...]
@@ -358,8 +358,8 @@ def cmd_inventory(args) -> int:
 
 
 def _operator_request(srv_type, service: str, kind: str, args, **fields):
-    """Sign (with --sign) and send an operator request to the master; its answer, or CliError
-    with the master's refusal."""
+    """Sign (with --sign) and send an operator request to a service of the master (or, with a
+    full name, another node's); its answer, or CliError with the refusal."""
     from dispense_common import signing
 
     request = srv_type.Request(operator_id=args.operator, request_id=f"{kind}/{uuid.uuid4()}", **fields)
@@ -370,7 +370,7 @@ def _operator_request(srv_type, service: str, kind: str, args, **fields):
         except ValueError as exc:
             raise CliError(str(exc)) from None
     with Session(args.timeout) as session:
-        response = session.call(srv_type, f"/master/{service}", request)
+        response = session.call(srv_type, service if service.startswith("/") else f"/master/{service}", request)
     if not response.success:
         raise CliError(response.message)
     return response
@@ -424,11 +424,9 @@ def cmd_check_scale(args) -> int:
     from dispense_msgs.srv import CheckScale
 
     device = "/" + args.device.strip("/")
-    request = CheckScale.Request(reference_g=args.grams, adjust=args.adjust, operator_id=args.operator)
-    with Session(args.timeout) as session:
-        response = session.call(CheckScale, f"{device}/check_scale", request)
-    print(response.message)
-    return EXIT_OK if response.success else EXIT_ERROR
+    print(_operator_request(CheckScale, f"{device}/check_scale", "check_scale", args, device=device,
+                            reference_g=args.grams, adjust=args.adjust).message)
+    return EXIT_OK
 
 
 def cmd_reassign_container(args) -> int:
@@ -642,6 +640,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("grams", type=float, help="the test weight's certified value")
     p.add_argument("--operator", required=True, help="operator id")
     p.add_argument("--adjust", action="store_true", help="set the load cell's span to the test weight first")
+    p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
 
     p = command("reassign-container", cmd_reassign_container, "with the master stopped, record that containers "
                 "now hold what their cell files say (another medicine, tag or capacity), or are gone from them",

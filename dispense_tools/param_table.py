@@ -14,6 +14,7 @@ NODES = [
     ("`/shelf_N/shelf_weigher`", "shelf_weigher_node.node"),
     ("`/lift/lift`", "lift_node.node"),
     ("`/claw_cell/claw_cell`", "claw_cell_node.node"),
+    ("the weighing device nodes (shelf weigher, claw cell): their scale checks", "dispense_tools.scale_service"),
     ("`/claw_cell/vision`", "vision_node.node"),
     ("`/master`", "master_node.node"),
     ("`/his_intake`", "dispense_tools.his_intake"),

@@ -1,13 +1,18 @@
 """A device node's check_scale service (dispense_msgs/srv/CheckScale): its load cell against a
 test weight between goals (dispense_common.scale_check), kept beside its dose journal. A failed
 check is a fault of the device, which serves again once a check passes; a restarted node whose
-last check on record failed stays out of service."""
+last check on record failed stays out of service.
+
+An adjustment sets the span that every later dose is weighed by, so with authentication on a
+request must be signed by a trusted operator key, name this device and use a fresh request id,
+as the master's operator requests do."""
 import threading
 import time
 from typing import Callable
 
 from dispense_common import errors, scale_check
 from dispense_common.errors import DeviceError
+from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.srv import CheckScale
 
 
@@ -22,6 +27,10 @@ class ScaleChecks:
         self.node, self.busy, self.weigh, self.span, self.label = node, busy, weigh, span, label
         self.log = scale_check.CheckLog(node.journal.path.with_suffix(".scale_checks.jsonl"))
         self.last = self.log.last()
+        node._declare("require_signatures", True, "scale checks must be signed by a trusted operator key "
+                                                  "(off on the simulated example cell)")
+        node._declare("trusted_keys", "config/keys/trusted", "directory of the operators' public keys, read "
+                                                             "at each scale check")
         node.create_service(CheckScale, "check_scale", self._check, callback_group=callback_group)
 
     def judge_last(self) -> None:
@@ -40,9 +49,10 @@ class ScaleChecks:
                 f"{self.label}: not configured, or dispensing: check the scale between goals")
             return response
         try:
+            self._authenticate(request)
             check = scale_check.run(self.weigh, self.span, request.reference_g, request.adjust,
                                     self.node.param("load_cell_capacity_g"), self.node.param("load_cell_resolution_g"),
-                                    request.operator_id)
+                                    request.operator_id, request_id=request.request_id)
         except (DeviceError, ValueError) as exc:
             response.success, response.message = False, f"{self.label}: no scale check: {exc}"
             return response
@@ -54,6 +64,19 @@ class ScaleChecks:
         response.message = self._judge(check)
         self.node.get_logger().info(response.message)
         return response
+
+    def _authenticate(self, request) -> None:
+        """Raises ValueError naming why the request may not be acted on."""
+        if request.device.rstrip("/") != self.node.get_namespace().rstrip("/"):
+            raise ValueError(f"the request is for {request.device or 'no device'!r}, not {self.node.get_namespace()}")
+        if self.node.param("require_signatures"):
+            try:
+                Verifier.from_path(self.node.param("trusted_keys"), seen=self.log.knows_request).verify(
+                    request, "check_scale")
+            except AuthError as exc:
+                raise ValueError(f"authentication failed: {exc.reason}") from None
+        elif request.request_id and self.log.knows_request(request.request_id):
+            raise ValueError(f"request_id {request.request_id!r} already used")
 
     def _judge(self, check: scale_check.ScaleCheck) -> str:
         text = f"{self.label}: {check.text()} (by {check.operator_id})"

@@ -1,6 +1,8 @@
 # Every herb cell's claw_cell node (/claw_cell/claw_cell, /herb_2/claw_cell/claw_cell, ...).
 /**/claw_cell:
   ros__parameters:
+    # The simulated example cell takes unsigned scale checks, as its master takes unsigned orders.
+    require_signatures: false
     method: ours              # interpolation | least_squares | refinement (the paper's) | ours
     calibration_file: config/claw_calibration.json
     master_namespace: /master

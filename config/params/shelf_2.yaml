@@ -2,6 +2,8 @@
   ros__parameters:
     shelf: 2
     slots: 5
+    # The simulated example cell takes unsigned scale checks, as its master takes unsigned orders.
+    require_signatures: false
     controller: ours        # ours (coarse/fine with learned in-flight) | paper (constant speed)
     profile: scurve         # scurve (powder paper eqs. 6-11) | trapezoid
     sample_rate_sps: 80     # HX711: 10 or 80

@@ -85,6 +85,7 @@ class FakeMaster(Node):
         return response
 
     def check_scale(self, request, response):
+        assert request.device == "/shelf_1" and request.request_id.startswith("check_scale/")
         reading = request.reference_g if request.adjust else request.reference_g * 1.01
         response.success, response.reading_g, response.tolerance_g = request.adjust, reading, 0.1
         response.message = (f"shelf 1: test weight {request.reference_g:.2f} g read {reading:.2f} g (within 0.10 g): "

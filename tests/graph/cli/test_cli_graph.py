@@ -106,7 +106,7 @@ def test_trace_lot_lists_each_dose_with_its_prescription_and_patient(master):
 def test_check_scale_prints_the_shelfs_answer_and_exits_1_when_the_check_fails(master):
     failed = dispense(master, "check-scale", "shelf_1", "100", "--operator", "op1")
     assert failed.returncode == cli.EXIT_ERROR
-    assert failed.stdout.strip() == "shelf 1: test weight 100.00 g read 101.00 g (within 0.10 g): FAILED (by op1)"
+    assert failed.stderr.strip() == "dispense: shelf 1: test weight 100.00 g read 101.00 g (within 0.10 g): FAILED (by op1)"
     adjusted = dispense(master, "check-scale", "/shelf_1", "100", "--operator", "op1", "--adjust")
     assert adjusted.returncode == 0 and adjusted.stdout.strip().endswith("passed (by op1)")
 

@@ -6,7 +6,7 @@ controller in process, on a domain of its own."""
 import pytest
 
 from claw_cell_node.node import ClawCellNode
-from dispense_common import scale_check
+from dispense_common import scale_check, signing
 from dispense_msgs.msg import DeviceStatus
 from dispense_msgs.srv import CheckScale
 from shelf_weigher_node.node import ShelfWeigherNode
@@ -16,13 +16,18 @@ from tests.ros_graph import wait_until
 pytestmark = pytest.mark.timeout(120)
 
 
+def request(device, grams: float, adjust: bool = False, request_id: str = "") -> CheckScale.Request:
+    return CheckScale.Request(device=device.get_namespace(), reference_g=grams, adjust=adjust, operator_id="op_wu",
+                              request_id=request_id)
+
+
 def check(device, grams: float, adjust: bool = False):
-    return device.scale._check(CheckScale.Request(reference_g=grams, adjust=adjust, operator_id="op_wu"),
-                               CheckScale.Response())
+    return device.scale._check(request(device, grams, adjust), CheckScale.Response())
 
 
 def test_a_load_cell_out_of_span_fails_its_check_until_adjusted_to_the_test_weight(tmp_path):
-    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0) as shelf:
+    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0,
+                       require_signatures=False) as shelf:
         firmware = shelf.backend.firmware
         firmware.inject("loadcell_span", fraction=0.01)  # the cell reads 1 % heavy since ...
         shelf.driver.tare()  # ... before the last dose tared the spoon
@@ -49,13 +54,15 @@ def test_a_load_cell_out_of_span_fails_its_check_until_adjusted_to_the_test_weig
 def test_a_shelf_whose_last_check_failed_stays_out_of_service_after_a_restart(tmp_path):
     scale_check.CheckLog(tmp_path / "shelf_1_shelf_weigher.scale_checks.jsonl").add(
         scale_check.ScaleCheck(100.0, 100.4, 0.1, "op_wu", None, 1.0))
-    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0) as shelf:
+    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0,
+                       require_signatures=False) as shelf:
         assert shelf.state == DeviceStatus.FAULT and "read 100.40 g" in shelf.last_error
         shelf.trigger_deactivate()
 
 
 def test_the_claw_cells_pan_is_checked_and_adjusted_the_same_way(tmp_path):
-    with active_device(ClawCellNode, "/claw_cell", "claw_cell", tmp_path, sim_rate=60.0) as cell:
+    with active_device(ClawCellNode, "/claw_cell", "claw_cell", tmp_path, sim_rate=60.0,
+                       require_signatures=False) as cell:
         firmware = cell.backend.firmware
         firmware.inject("loadcell_span", fraction=-0.02)  # the pan's cell reads 2 % light since ...
         cell.driver.tare()  # ... before the last packet
@@ -70,3 +77,27 @@ def test_the_claw_cells_pan_is_checked_and_adjusted_the_same_way(tmp_path):
         assert cell.state != DeviceStatus.FAULT and "passed" in cell.diagnostic_values()["last scale check"]
         assert abs(cell.driver.weigh().grams) <= 0.3
         cell.trigger_deactivate()
+
+
+def test_with_authentication_on_a_check_is_signed_for_this_device_and_used_once(tmp_path):
+    private, _ = signing.make_key_pair(tmp_path / "keys", "op_wu")
+    key = signing.load_private_key(private)
+    with active_device(ShelfWeigherNode, "/shelf_1", "shelf_1", tmp_path, sim_rate=20.0,
+                       trusted_keys=str(tmp_path / "keys")) as shelf:
+        shelf.backend.firmware.inject("test_weight", grams=100.0)
+
+        def signed(req):
+            req.signature = signing.sign(req, key, "op_wu", kind="check_scale")
+            return req
+        unsigned = shelf.scale._check(request(shelf, 100.0, True, "check_scale/1"), CheckScale.Response())
+        assert not unsigned.success and "authentication failed: the check_scale is not signed" in unsigned.message
+        other = signed(request(shelf, 100.0, True, "check_scale/2"))
+        other.device = "/shelf_2"
+        other = signed(other)
+        assert "the request is for '/shelf_2', not /shelf_1" in shelf.scale._check(other, CheckScale.Response()).message
+        first = signed(request(shelf, 100.0, False, "check_scale/3"))
+        assert shelf.scale._check(first, CheckScale.Response()).success
+        replayed = shelf.scale._check(first, CheckScale.Response())
+        assert not replayed.success and "authentication failed" in replayed.message
+        assert len((tmp_path / "shelf_1_shelf_weigher.scale_checks.jsonl").read_text().splitlines()) == 1
+        shelf.trigger_deactivate()
