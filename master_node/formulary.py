@@ -366,14 +366,14 @@ class Formulary:
                 raise FormularyError(f"{container_id}: lot {lot} expired on {expires}; it may not go "
                                      "into the cell")
             kept = 0.0 if emptied else box.stock_g
-            if kept + grams > box.capacity_g + 1e-9:
+            after = kept + grams
+            if after > box.capacity_g + 1e-9:
                 raise FormularyError(
                     f"{container_id}: {grams:g} g on top of {kept:g} g exceeds its "
                     f"{box.capacity_g:g} g capacity")
             if emptied and box.stock_g > 0.0:
                 self._move(box, "discard", box.stock_g, 0.0, operator, None)
                 box = dataclasses.replace(box, stock_g=0.0)
-            after = box.stock_g + grams
             held = [] if box.stock_g <= 0.0 else box.lot.split(LOT_SEPARATOR)
             lots = held if lot in held else held + [lot]
             dates = [expires] + ([box.expires] if held and box.expires else [])
