@@ -358,8 +358,8 @@ def cmd_inventory(args) -> int:
 
 
 def _operator_request(srv_type, service: str, kind: str, args, **fields):
-    """Sign (with --sign) and send an operator request to a service of the master (or, with a
-    full name, another node's); its answer, or CliError with the refusal."""
+    """Sign (with --sign) and send an operator request to `service` (the master's, or a device's);
+    its answer, or CliError with the refusal."""
     from dispense_common import signing
 
     request = srv_type.Request(operator_id=args.operator, request_id=f"{kind}/{uuid.uuid4()}", **fields)
@@ -370,7 +370,7 @@ def _operator_request(srv_type, service: str, kind: str, args, **fields):
         except ValueError as exc:
             raise CliError(str(exc)) from None
     with Session(args.timeout) as session:
-        response = session.call(srv_type, service if service.startswith("/") else f"/master/{service}", request)
+        response = session.call(srv_type, service, request)
     if not response.success:
         raise CliError(response.message)
     return response
@@ -379,7 +379,7 @@ def _operator_request(srv_type, service: str, kind: str, args, **fields):
 def cmd_refill(args) -> int:
     from dispense_msgs.srv import Refill
 
-    response = _operator_request(Refill, "refill", "refill", args, container=args.container,
+    response = _operator_request(Refill, "/master/refill", "refill", args, container=args.container,
                                  medicine_code=args.medicine or "", grams=args.grams, lot=args.lot,
                                  expires=args.expires, emptied=args.emptied)
     item = response.item
@@ -390,7 +390,7 @@ def cmd_refill(args) -> int:
 def cmd_exchange_bowl(args) -> int:
     from dispense_msgs.srv import ExchangeBowl
 
-    print(_operator_request(ExchangeBowl, "exchange_bowl", "exchange_bowl", args, cell=args.cell,
+    print(_operator_request(ExchangeBowl, "/master/exchange_bowl", "exchange_bowl", args, cell=args.cell,
                             prescription_id=args.prescription_id).message)
     return EXIT_OK
 
@@ -398,7 +398,7 @@ def cmd_exchange_bowl(args) -> int:
 def cmd_cancel(args) -> int:
     from dispense_msgs.srv import CancelPrescription
 
-    print(_operator_request(CancelPrescription, "cancel_prescription", "cancel", args,
+    print(_operator_request(CancelPrescription, "/master/cancel_prescription", "cancel", args,
                             prescription_id=args.prescription_id, reason=args.reason).message)
     return EXIT_OK
 
