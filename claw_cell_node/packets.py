@@ -9,7 +9,7 @@ store the herb's refined calibration. Every packet's result names the tag of its
 After any failure or a cancel: put back what the claw holds, close the drawer and weigh the pan.
 A herb whose next packet does not come (the rest were cancelled, or failed before they were
 sent, or the master stopped) is put away the same way between goals (`put_away`), so that its
-drawer does not stand open.
+drawer does not stand open, and its refined calibration is stored as after a last packet.
 Herbs weighed onto the pan stay there, as a shelf keeps in its spoon the powder of a dose that
 failed: poured, they would make a short packet look like a dispensed one. A drawer run empty
 mid-packet ends the same way (EMPTY). The result counts those grams and the grasps made, and
@@ -75,6 +75,8 @@ class _Herb:
     tag: str  # the drawer's tag, read as it opened
     cell: DriverClawCell
     result: HerbResult
+    code: str  # the herb's code, for its calibration
+    model: calibration.WidthModel | None = None  # ours, as its last packet refined it: stored once it is put away
     carried: bool = False  # the claw holds what it took back from the last pan
 
 
@@ -151,13 +153,14 @@ class PacketFiller:
                                                            f"{req.expected_tag!r} ({req.herb}), found {tag!r}")
                 # One cell adapter per herb: it remembers where the claw has closed in this drawer.
                 cell = DriverClawCell(self.driver, self.locate, self.slots, OUR_MOTION if ours else PAPER_MOTION)
-                self.herb = _Herb(req.herb, req.drawer, tag, cell, HerbResult(req.drawer))
+                self.herb = _Herb(req.herb, req.drawer, tag, cell, HerbResult(req.drawer), req.herb_code)
                 feedback(PHASE_OPENING_DRAWER)
                 cell.cancel = cancel
                 cell.open_drawer(req.drawer)
             herb = self.herb
             out.container_tag = herb.tag
             cell, cell.cancel = herb.cell, cancel
+            herb.model = model if ours else None
             packet, herb.carried = fill_packet(
                 cell, herb.drawer, req.target_g, req.packet_index, model, strategy, req.dose_id, herb.carried,
                 req.last_packet, herb.result,
@@ -176,8 +179,7 @@ class PacketFiller:
                     cell.return_to(herb.drawer)
                 cell.close_drawer(herb.drawer)
                 self.herb = None
-                if ours:
-                    self.store_model(req.herb_code, model)
+                self._store(herb)
         except (DeviceError, FirmwareError) as exc:
             out.error_code = exc.code if exc.code < DEVICE_FAULT or exc.code in (VISION_FAILED, INVALID_GOAL) \
                 else DEVICE_FAULT
@@ -193,12 +195,13 @@ class PacketFiller:
         return out
 
     def _check_pan_empty(self, req: PacketRequest) -> None:
-        # What a failed packet left on the pan must not go into another herb's packet.
+        # What a failed packet left on the pan must not go into another herb's packet, nor a test
+        # weight a scale check left there.
         left = self.driver.weigh().grams
         if left > PAN_EMPTY_G:
-            self.stranded["pan"] = pan_text(f"{left:.1f} g left by an earlier failure")
-            raise DeviceError(DEVICE_FAULT, f"the pan still holds {left:.1f} g left by an earlier "
-                                            f"failure; empty it before dispensing {req.herb}")
+            what = f"{left:.1f} g before a packet (herbs an earlier failure left, or a scale check's test weight)"
+            self.stranded["pan"] = pan_text(what)
+            raise DeviceError(DEVICE_FAULT, f"the pan holds {what}; empty it before dispensing {req.herb}")
 
     def recheck(self) -> dict[str, str]:
         """Between goals: which of the `stranded` conditions are mended now (reason: how that was
@@ -256,7 +259,13 @@ class PacketFiller:
         herb = self.herb
         self._make_safe(f"the last packet from {herb.drawer}")
         self._claw_left_holding(herb.herb, herb.drawer)
+        # Its packets were dispensed as any other's: what they taught the model is kept.
+        self._store(herb)
         return herb.drawer
+
+    def _store(self, herb: _Herb) -> None:
+        if herb.model is not None:
+            self.store_model(herb.code, herb.model)
 
     def _claw_left_holding(self, herb: str, drawer: str) -> int:
         """Pieces the claw still holds once it has tried to put them back; any stop the cell."""
@@ -293,7 +302,7 @@ class PacketFiller:
 
 
 def pan_text(what: str) -> str:
-    return (f"claw cell: the pan holds {what}: take them off the pan by hand; the cell serves again once "
+    return (f"claw cell: the pan holds {what}: take it off the pan by hand; the cell serves again once "
             "the pan weighs empty")
 
 

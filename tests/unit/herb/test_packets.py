@@ -92,8 +92,20 @@ def test_herb_left_on_the_pan_keeps_it_from_another_packet(cell):
     driver.place()
     driver.close_drawer("d0")
     out = filler.fill(request(0), threading.Event())
-    assert out.error_code == packets.DEVICE_FAULT and "the pan still holds" in out.error_msg
+    assert out.error_code == packets.DEVICE_FAULT and "herbs an earlier failure left" in out.error_msg
     assert driver.status().open == "-"
+
+
+def test_a_test_weight_left_on_the_pan_after_a_scale_check_is_named_and_keeps_the_packet_off(cell):
+    filler, driver, _, _ = cell
+    driver.backend.firmware.inject("test_weight", grams=500.0)
+    out = filler.fill(request(0), threading.Event())
+    assert out.error_code == packets.DEVICE_FAULT and "500.0 g" in out.error_msg, out.error_msg
+    assert "a scale check's test weight" in out.error_msg and "pan" in filler.stranded
+    assert driver.status().open == "-"
+    driver.backend.firmware.inject("test_weight", grams=-500.0)
+    assert "pan" in filler.recheck() and filler.stranded == {}
+    assert filler.fill(request(0, dose_id="RX-2/0/0/0"), threading.Event()).error_code == 0
 
 
 def test_a_cancel_puts_back_what_the_claw_holds_and_closes_the_drawer(cell):
@@ -183,14 +195,15 @@ def test_a_new_herb_closes_the_drawer_a_herb_whose_last_packet_never_came_left_o
 
 
 def test_a_herb_whose_next_packet_never_comes_is_put_away_between_goals(cell):
-    """Its prescription was cancelled after its first packet: the drawer must not stand open."""
-    filler, driver, _, logged = cell
+    """Its prescription was cancelled after its first packet: the drawer must not stand open, and
+    what the packet taught its width model is kept as after a last packet."""
+    filler, driver, stored, logged = cell
     assert filler.put_away() == ""
     out = filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event())
-    assert out.error_code == 0 and driver.status().open == "d0", out.error_msg
+    assert out.error_code == 0 and driver.status().open == "d0" and stored == [], out.error_msg
     assert filler.put_away() == "d0"
     assert_safe(driver)
-    assert filler.herb is None and filler.stranded == {} and logged == []
+    assert filler.herb is None and filler.stranded == {} and logged == [] and stored == [CODE]
 
 
 def test_a_herb_put_away_whose_claw_cannot_let_go_stops_the_cell(cell):
@@ -281,7 +294,7 @@ def test_a_packet_that_fails_with_herbs_on_the_pan_records_them_and_says_where_t
         in out.error_msg
     assert out.container_tag == DRAWER["tag"] and not out.poured
     assert_safe(driver)
-    assert "take them off the pan" in filler.stranded["pan"]
+    assert "take it off the pan" in filler.stranded["pan"]
 
 
 def test_a_packet_poured_before_the_arm_failed_records_what_it_holds(cell, monkeypatch):
