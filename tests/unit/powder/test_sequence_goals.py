@@ -61,6 +61,20 @@ def test_a_goal_without_a_usable_dose_id_is_refused_before_anything_moves(dose_i
     assert fw.guide.x == at
 
 
+def test_a_test_weight_left_in_the_spoon_is_named_and_never_reaches_the_bowl():
+    fw, backend = make_shelf()
+    driver = ShelfWeigherDriver(backend)
+    poured = []
+    seq = DispenseSequence(driver, shelf=1, slots=5, bring_bowl=lambda *a: poured.append(a),
+                           release_bowl=lambda *a: None)
+    seq.home()
+    fw.inject("test_weight", grams=100.0)  # a scale check's, not taken off
+    assert driver.weigh().grams == pytest.approx(100.0, abs=0.05)
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
+    assert out.error_code == errors.DEVICE_FAULT and "a scale check's test weight" in out.error_msg, out.error_msg
+    assert poured == [] and fw.guide.x == pytest.approx(fw.guide.switch_true_mm[LIFT_SLOT], abs=2.0)
+
+
 def test_a_failure_while_pouring_gives_the_lift_back_only_with_the_platform_in():
     fw, backend = make_shelf()
     driver = ShelfWeigherDriver(backend)
