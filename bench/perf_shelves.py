@@ -23,6 +23,7 @@ def shelf_params(shelf: int, slots: int, port: str, state_dir: str, cell: str = 
     # The values of config/params/shelf_N.yaml, plus what the launcher adds for a simulated cell.
     return {"shelf": shelf, "slots": slots, "controller": "ours", "profile": "scurve",
             "sample_rate_sps": 80, "telemetry_hz": 10.0, "lift_namespace": f"/{cell}lift",
+            "require_signatures": False, "scale_check_interval_h": 0.0,
             "port": port, "driver": "serial", "use_sim_time": True, "state_dir": state_dir,
             "autostart": False}
 

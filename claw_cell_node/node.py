@@ -137,7 +137,7 @@ class ClawCellNode(DeviceNode):
     def diagnostic_values(self):
         herb = self.packets.herb  # once: an action thread may end the herb meanwhile
         return {"method": self.param("method"), "herb in progress": herb.drawer if herb else "none",
-                "last scale check": self.scale.last_text()}
+                **self.scale.diagnostic_values()}
 
     def _log(self, level: str, text: str) -> None:
         log_at(self.get_logger(), level, text)
@@ -228,6 +228,9 @@ class ClawCellNode(DeviceNode):
             goal_handle.publish_feedback(Feedback(phase=phase, phase_name=PHASES.get(phase, ""), grasps=grasps,
                                                   grams=grams, target_g=goal.target_g))
 
+        refused = self.scale.refusal()
+        if refused:
+            return Result(error_code=Result.LOADCELL_FAULT, error_msg=refused)
         out = self.packets.fill(request, cancel, feedback)
         self._raise_stranded()
         return Result(error_code=out.error_code, error_msg=out.error_msg, measured_g=out.measured_g,

@@ -3,7 +3,9 @@ adjusted to it when it is off (its span set again).
 
 USP <41> (Balances): a balance is accurate enough when it reads a test weight of 5 % to 100 % of
 its capacity within 0.10 % of the weight's value. No reading is finer than the cell's display
-step, so the tolerance is never below one step.
+step, so the tolerance is never below one step. USP <1251> (Weighing on an analytical balance)
+has a balance's performance checked at intervals its user sets, from the risk of its use: a
+device may be given one (`due`), after which it serves only with a recent passing check.
 """
 import dataclasses
 import json
@@ -35,6 +37,20 @@ class ScaleCheck:
                     else "")
         return (f"test weight {self.reference_g:.2f} g read {adjusted}{self.reading_g:.2f} g "
                 f"(within {self.tolerance_g:.2f} g): {'passed' if self.passed else 'FAILED'}")
+
+
+def due(last: ScaleCheck | None, interval_h: float, now: float) -> str:
+    """Why a check is due now under a schedule of one passing check every `interval_h` hours
+    (0: no schedule), "" when none is. A failed last check is not "due": it is a fault of its own
+    until a check passes."""
+    if interval_h <= 0 or (last is not None and not last.passed):
+        return ""
+    if last is None:
+        return f"no scale check on record, and one is due every {interval_h:g} h"
+    if now - last.time <= interval_h * 3600.0:
+        return ""
+    return (f"the last scale check passed on {time.strftime('%Y-%m-%d %H:%M', time.localtime(last.time))}, "
+            f"over {interval_h:g} h ago, and one is due every {interval_h:g} h")
 
 
 def tolerance_g(reference_g: float, resolution_g: float) -> float:

@@ -350,8 +350,15 @@ class DeviceNode(LifecycleNode):
         the lift's "kept"): FAULT, until every condition raised is mended (clear_fault). The
         status says all of them."""
         with self._state_lock:
+            if self._faults.get(reason) == (code, text) and self.state == DeviceStatus.FAULT:
+                return  # raised already and standing: said once, not at every look
             self._faults[reason] = (code, text)
             self._fail("; ".join(t for _, t in self._faults.values()), DeviceError(code, text))
+
+    def fault_text(self, reason: str) -> str:
+        """What the condition raised as `reason` says, "" when it is not raised."""
+        with self._state_lock:
+            return self._faults.get(reason, (0, ""))[1]
 
     def clear_fault(self, reason: str, text: str) -> None:
         """The condition raised as `reason` is mended (text: how it was seen to be); the device

@@ -1,7 +1,8 @@
 """A device node's check_scale service (dispense_msgs/srv/CheckScale): its load cell against a
 test weight between goals (dispense_common.scale_check), kept beside its dose journal. A failed
 check is a fault of the device, which serves again once a check passes; a restarted node whose
-last check on record failed stays out of service.
+last check on record failed stays out of service. So does a device whose scheduled check
+(`scale_check_interval_h`) has fallen due, or that has none on record.
 
 An adjustment sets the span that every later dose is weighed by, so with authentication on a
 request must be signed by a trusted operator key, name this device and use a fresh request id,
@@ -14,6 +15,10 @@ from dispense_common import errors, scale_check
 from dispense_common.errors import DeviceError
 from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.srv import CheckScale
+
+# How often, wall seconds, a device asks whether its scheduled check has fallen due: a minute
+# late on a schedule of hours is nothing, and the question costs two floats compared.
+DUE_CHECK_PERIOD_S = 60.0
 
 
 class ScaleChecks:
@@ -31,17 +36,41 @@ class ScaleChecks:
                                                   "(off on the simulated example cell)")
         node._declare("trusted_keys", "config/keys/trusted", "directory of the operators' public keys, read "
                                                              "at each scale check")
+        node._declare("scale_check_interval_h", 24.0, "a passing scale check is due this often, hours of wall "
+                      "time: a device without one that recent (or with none on record) is out of service "
+                      "until a check passes; 0: no schedule (the simulated example cell)")
         node.create_service(CheckScale, "check_scale", self._check, callback_group=callback_group)
+        node.create_timer(DUE_CHECK_PERIOD_S, self._judge_due, callback_group=callback_group)
 
     def judge_last(self) -> None:
-        """At activation: out of service if the last check on record failed."""
+        """At activation: out of service if the last check on record failed, or a check is due."""
         if self.last is not None:
             self._judge(self.last)
+        self._judge_due()
 
-    def last_text(self) -> str:
+    def _judge_due(self) -> None:
+        reason = scale_check.due(self.last, self.node.param("scale_check_interval_h"), time.time())
+        if reason and self.node.driver is not None:
+            device = self.node.get_namespace().strip("/")
+            self.node.raise_fault("scale", errors.LOADCELL_FAULT, (
+                f"{self.label}: {reason}: check it with a test weight (dispense check-scale {device} GRAMS "
+                "--operator ID); it serves again once a check passes"))
+
+    def refusal(self) -> str:
+        """Why no dose may be weighed now, "" when one may: the master sends a device out of
+        service nothing, but a goal sent to it by hand is refused here too."""
+        text = self.node.fault_text("scale")
+        return f"not dispensed: {text}" if text else ""
+
+    def diagnostic_values(self) -> dict[str, str]:
+        interval_h = self.node.param("scale_check_interval_h")
         if self.last is None:
-            return "none on record"
-        return time.strftime("%Y-%m-%d %H:%M ", time.localtime(self.last.time)) + self.last.text()
+            last, due = "none on record", "now" if interval_h > 0 else "no schedule"
+        else:
+            last = _when(self.last.time) + " " + self.last.text()
+            due = ("no schedule" if interval_h <= 0 else "now, after the failed check" if not self.last.passed
+                   else _when(self.last.time + interval_h * 3600.0))
+        return {"last scale check": last, "next scale check due": due}
 
     def _check(self, request, response):
         if self.node.driver is None or not self.busy.acquire(blocking=False):
@@ -87,3 +116,7 @@ class ScaleChecks:
                 f"{text}: the load cell is out of tolerance; adjust it with the test weight (dispense check-scale "
                 "... --adjust) or have it serviced; it serves again once a check passes"))
         return text
+
+
+def _when(t: float) -> str:
+    return time.strftime("%Y-%m-%d %H:%M", time.localtime(t))

@@ -19,6 +19,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from dispense_common import errors
 from dispense_msgs.action import BringBowlToShelf, DispenseFromGallipot
 from dispense_msgs.msg import AxisState, WeightReading
 from dispense_msgs.srv import ReleaseBowl
@@ -28,7 +29,8 @@ from dispense_tools.scale_service import ScaleChecks
 from dispense_tools.spin import spin_until_signal
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
 from shelf_weigher_node.learner_file import LearnerFile
-from shelf_weigher_node.sequence import DEVICE_FAULT, DispenseRequest, DispenseSequence, SequenceError
+from shelf_weigher_node.sequence import (DEVICE_FAULT, DispenseOutcome, DispenseRequest, DispenseSequence,
+                                         SequenceError)
 from shelf_weigher_node.spoon import SpoonWatch
 
 Goal = DispenseFromGallipot.Goal
@@ -140,14 +142,14 @@ class ShelfWeigherNode(DeviceNode):
         if turned:
             self.raise_fault("spoon", DEVICE_FAULT,
                              f"shelf {shelf}: the spoon reads {sample.grams - self._spoon.zero_g:+.2f} g "
-                             "between doses (powder left in it, or load-cell drift): empty it by hand "
+                             "between doses (powder left in it, a test weight on it, or load-cell drift): empty it by hand "
                              "and check the load cell; the shelf serves again once the spoon reads empty")
         elif turned is False:
             self.clear_fault("spoon", f"shelf {shelf}: the spoon reads empty again")
 
     def diagnostic_values(self):
         values = {"shelf": str(self.param("shelf")), "controller": self._param_str("controller")}
-        values["last scale check"] = self.scale.last_text()
+        values.update(self.scale.diagnostic_values())
         if self.sequence is not None:
             values["last dose"] = self.sequence.last_summary
             values["weight stable"] = str(self.sequence.weight_stable)
@@ -230,7 +232,9 @@ class ShelfWeigherNode(DeviceNode):
         with self._busy:  # one spoon, one goal at a time; later goals wait their turn
             self.set_busy(True)
             try:
-                outcome = self.sequence.run(request, feedback, cancel)
+                refused = self.scale.refusal()
+                outcome = (DispenseOutcome(errors.LOADCELL_FAULT, refused) if refused
+                           else self.sequence.run(request, feedback, cancel))
             finally:
                 self.set_busy(False)
             if not outcome.platform_in:

@@ -3,6 +3,9 @@
   ros__parameters:
     # The simulated example cell takes unsigned scale checks, as its master takes unsigned orders.
     require_signatures: false
+    # Nor does it keep a schedule of scale checks (0: none); a pharmacy's cell keeps the
+    # default, a passing check at least every 24 h, without which the device does not serve.
+    scale_check_interval_h: 0.0
     method: ours              # interpolation | least_squares | refinement (the paper's) | ours
     calibration_file: config/claw_calibration.json
     master_namespace: /master

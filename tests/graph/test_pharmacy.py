@@ -21,7 +21,8 @@ def powder_pharmacy(run_dir):
     cell = perf_cells.cell_file(run_dir, made, 2)
     cell["nodes"][:0] = [
         {"name": "shelf_weigher", "namespace": f"/{p}shelf_{n}", "module": "shelf_weigher_node.node",
-         "device": f"{p}shelf_{n}", "params": {"shelf": n, "slots": k, "lift_namespace": f"/{p}lift"}}
+         "device": f"{p}shelf_{n}", "params": {"shelf": n, "slots": k, "lift_namespace": f"/{p}lift",
+                                                   "scale_check_interval_h": 0.0}}
         for p, n, k in perf_cells.shelf_specs(made)]
     return cell, perf_cells.scale_orders(made["data_dir"], made["gallipots"], 4, 2, 0.5, "RX")
 

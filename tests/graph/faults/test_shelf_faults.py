@@ -4,28 +4,17 @@ the spoon. Emptying the spoon used to put it back in service with its platform's
 unknown (its telemetry still telling the lift so), and homing it again used to do the same with
 the spoon still full. One shelf node over the simulated shelf controller in process, on a
 domain of its own."""
-import threading
 import time
-import types
 
 import pytest
 from rclpy.lifecycle import TransitionCallbackReturn
 
-from dispense_msgs.action import DispenseFromGallipot
 from dispense_msgs.msg import DeviceStatus
 from shelf_weigher_node.node import ShelfWeigherNode
-from tests.graph.sim_device import active_device
+from tests.graph.sim_device import active_device, dose
 from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(120)
-
-
-def dose(shelf, dose_id: str):
-    goal = DispenseFromGallipot.Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], medicine="Chinese Angelica",
-                                     medicine_code="DANGGUI", slot=1, target_g=2.0, tolerance_g=0.2)
-    handle = types.SimpleNamespace(request=goal, publish_feedback=lambda feedback: None, is_cancel_requested=False,
-                                   abort=lambda: None, succeed=lambda: None, canceled=lambda: None)
-    return shelf._dispense(handle, threading.Event())
 
 
 def test_a_shelf_serves_again_only_once_its_platform_is_homed_and_its_spoon_emptied(tmp_path):

@@ -2,9 +2,7 @@
 sends it nothing) until the pan weighs empty again, and names the herbs in the failed packet's
 result; one whose herb's next packet does not come closes the herb's drawer. One claw cell node over the simulated claw controller in process, on a domain of its own;
 the vision and the master's calibration service are stood in for."""
-import threading
 import time
-import types
 
 import pytest
 
@@ -14,20 +12,10 @@ from claw_cell_node.retrieval import Scan
 from dispense_common import errors
 from dispense_msgs.action import FillPacketWithHerb
 from dispense_msgs.msg import DeviceStatus
-from tests.graph.sim_device import active_device
+from tests.graph.sim_device import active_device, fill
 from tests.ros_graph import wait_until
 
 pytestmark = pytest.mark.timeout(120)
-Goal = FillPacketWithHerb.Goal
-
-
-def fill(node, dose_id: str, target_g: float, packet_index: int = 0, first_packet=True, last_packet=True):
-    goal = Goal(dose_id=dose_id, prescription_id=dose_id.split("/")[0], herb="Chinese Angelica",
-                herb_code="DANGGUI", drawer="drawer_4", expected_tag="DR-4", packet_index=packet_index,
-                first_packet=first_packet, last_packet=last_packet, target_g=target_g, threshold_g=2.0)
-    handle = types.SimpleNamespace(request=goal, publish_feedback=lambda feedback: None)
-    with node._busy:  # as the action's execute holds it: the node's timer works between goals only
-        return node._fill(goal, handle, threading.Event())
 
 
 def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emptied(tmp_path):

@@ -31,6 +31,17 @@ def test_a_check_the_standard_does_not_take_is_refused(reference_g, operator, me
         scale_check.run(lambda: 0.0, lambda g: None, reference_g, False, 1000.0, 0.01, operator)
 
 
+def test_a_check_falls_due_on_its_schedule_and_a_failed_one_is_its_own_fault():
+    passed = scale_check.ScaleCheck(100.0, 100.02, 0.1, "op", None, time=1000.0)
+    failed = scale_check.ScaleCheck(100.0, 100.4, 0.1, "op", None, time=1000.0)
+    hours = 3600.0
+    assert scale_check.due(passed, 24.0, 1000.0 + 24 * hours) == ""
+    assert "over 24 h ago, and one is due every 24 h" in scale_check.due(passed, 24.0, 1001.0 + 24 * hours)
+    assert scale_check.due(None, 24.0, 0.0) == "no scale check on record, and one is due every 24 h"
+    assert scale_check.due(failed, 24.0, 1000.0 + 99 * hours) == ""
+    assert scale_check.due(None, 0.0, 0.0) == scale_check.due(passed, 0.0, 1e12) == ""
+
+
 def test_the_log_keeps_every_check_and_gives_the_last(tmp_path):
     log = scale_check.CheckLog(tmp_path / "shelf_1.scale_checks.jsonl")
     assert log.last() is None
