@@ -313,5 +313,6 @@ def vision_error(drawer: str, reason: str, no_herb_in_view: bool = False) -> Dev
     zero."""
     if no_herb_in_view:
         return DeviceError(errors.EMPTY, f"{drawer} looks empty to the camera ({reason}); if herbs are still "
-                                         "in it, check the herb's HSV range in the vision's drawer file")
+                                         "in it, check the herb's HSV range in the vision's drawer file, "
+                                         "then record what it holds with dispense count-stock")
     return DeviceError(VISION_FAILED, f"vision: {reason}")

@@ -164,7 +164,8 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             if scant >= SCANT_GRASPS:
                 raise DeviceError(errors.EMPTY, f"{drawer} yields next to nothing: {scant} grasps in a row brought "
                                                 f"up {scant_g:.1f} g between them; it is empty or nearly so (or its "
-                                                "herbs lie heaped out of the claw's reach: rake it level)")
+                                                "herbs lie heaped out of the claw's reach: rake it level, then record "
+                                                "what it holds with dispense count-stock)")
         else:
             # Whether the claw holds herbs is the controller's word, not the pan's drop: a
             # fragment the scale's 0.1 g step hides is still in the jaws.

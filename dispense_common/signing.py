@@ -54,8 +54,9 @@ _CALIBRATION = {"herb": str, "method": str, "coefficients": [float], "r_squared"
                 "samples": int, "widths_mm": [float], "grams": [float], "params_json": str}
 
 # The signed fields of each kind, as in dispense_msgs (Prescription, Refill.srv,
-# SetClawCalibration.srv, ExchangeBowl.srv, CancelPrescription.srv). A pharmacist's override of a rule travels inside the
-# prescription ("RULE_ID:pharmacist:reason" in Prescription.overrides), signed with it.
+# SetClawCalibration.srv, ExchangeBowl.srv, CancelPrescription.srv, CheckScale.srv,
+# CountStock.srv). A pharmacist's override of a rule travels inside the prescription
+# ("RULE_ID:pharmacist:reason" in Prescription.overrides), signed with it.
 SCHEMAS: dict[str, dict] = {
     "prescription": {"id": str, "prescriber": str, "source": str, "patient": str,
                      "formula": str, "kind": str, "items": [_ITEM], "doses": int,
@@ -66,10 +67,13 @@ SCHEMAS: dict[str, dict] = {
     "exchange_bowl": {"cell": str, "prescription_id": str, "operator_id": str, "request_id": str},
     "cancel": {"prescription_id": str, "operator_id": str, "reason": str, "request_id": str},
     "check_scale": {"device": str, "reference_g": float, "adjust": bool, "operator_id": str, "request_id": str},
+    "count_stock": {"container": str, "medicine_code": str, "grams": float, "reason": str, "operator_id": str,
+                    "request_id": str},
 }
 # Which field names the signer of each kind.
 SIGNER_FIELD = {"prescription": "signer", "refill": "operator_id", "calibrate": "operator_id",
-                "exchange_bowl": "operator_id", "cancel": "operator_id", "check_scale": "operator_id"}
+                "exchange_bowl": "operator_id", "cancel": "operator_id", "check_scale": "operator_id",
+                "count_stock": "operator_id"}
 
 
 class AuthError(Exception):
@@ -181,7 +185,8 @@ def signed(fields: Mapping, private_key: Ed25519PrivateKey, signer_id: str,
 
 # What makes a signed message single-use: a prescription's id, an operator request's request_id.
 NONCE_FIELD = {"prescription": "id", "refill": "request_id", "calibrate": "request_id",
-               "exchange_bowl": "request_id", "cancel": "request_id", "check_scale": "request_id"}
+               "exchange_bowl": "request_id", "cancel": "request_id", "check_scale": "request_id",
+               "count_stock": "request_id"}
 
 
 def nonce(fields: Any, kind: str = "prescription") -> str:

@@ -5,6 +5,7 @@
     dispense inventory [MEDICINE]
     dispense refill CONTAINER GRAMS --lot LOT --expires YYYY-MM-DD --operator ID [--emptied]
                     [--medicine CODE] [--sign KEY]
+    dispense count-stock CONTAINER GRAMS --reason TEXT --operator ID [--medicine CODE] [--sign KEY]
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense trace-lot LOT
@@ -387,6 +388,16 @@ def cmd_refill(args) -> int:
     return EXIT_OK
 
 
+def cmd_count_stock(args) -> int:
+    from dispense_msgs.srv import CountStock
+
+    response = _operator_request(CountStock, "/master/count_stock", "count_stock", args, container=args.container,
+                                 medicine_code=args.medicine or "", grams=args.grams, reason=args.reason)
+    print(f"{response.message}; {response.item.container} now holds {response.item.grams:.1f} g of "
+          f"{response.item.medicine}")
+    return EXIT_OK
+
+
 def cmd_exchange_bowl(args) -> int:
     from dispense_msgs.srv import ExchangeBowl
 
@@ -610,6 +621,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--emptied", action="store_true",
                    help="the container was emptied first (an expired or spoilt lot taken out): what it held "
                         "is written off")
+    p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
+    p.add_argument("--medicine", metavar="CODE", help="medicine code; must match the container's")
+    p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
+
+    p = command("count-stock", cmd_count_stock, "record what a container really holds, as counted")
+    p.add_argument("container", help="e.g. shelf_1/slot_3 or drawer_2")
+    p.add_argument("grams", type=float, help="what it holds, weighed or judged (0 or more)")
+    p.add_argument("--reason", required=True, help='why it was counted, e.g. "raked level after EMPTY"')
     p.add_argument("--operator", required=True, help="operator id (the signer, with --sign)")
     p.add_argument("--medicine", metavar="CODE", help="medicine code; must match the container's")
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")

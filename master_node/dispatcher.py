@@ -643,12 +643,24 @@ class Dispatcher:
         the container: its dose is recorded with the lot the container holds when the dose ends,
         and a refill poured in meanwhile would name the new lot for powder of the old."""
         with self._lock:
-            busy = [g.dose_id for g in self._in_flight.values() if g.container == container]
-            if busy:
-                raise FormularyError(f"{container} is being dispensed from (dose {busy[0]}); "
-                                     "refill it once that dose is done")
+            self._not_dispensing_from(container, "refill")
             return self.formulary.refill(container, grams, lot, operator, expires, medicine_code=medicine_code,
                                          emptied=emptied)
+
+    def count_stock(self, container: str, grams: float, operator: str, reason: str,
+                    medicine_code: str | None = None) -> float:
+        """An operator's stock count (Formulary.count), refused while a device is dispensing
+        from the container: the count may see the dose's grams gone, and its record would take
+        them off the book once more. Returns the book's stock before."""
+        with self._lock:
+            self._not_dispensing_from(container, "count")
+            return self.formulary.count(container, grams, operator, reason, medicine_code=medicine_code)
+
+    def _not_dispensing_from(self, container: str, what: str) -> None:
+        busy = [g.dose_id for g in self._in_flight.values() if g.container == container]
+        if busy:
+            raise FormularyError(f"{container} is being dispensed from (dose {busy[0]}); {what} it once that "
+                                 "dose is done")
 
     def trace_lot(self, lot: str) -> list[tuple[DoseRecord, str]]:
         """Every dose weighed from `lot`, with its patient (Ledger.records_with_lot)."""

@@ -208,7 +208,8 @@ CREATE TABLE IF NOT EXISTS containers (
 CREATE TABLE IF NOT EXISTS stock_moves (
     id INTEGER PRIMARY KEY AUTOINCREMENT, container TEXT NOT NULL REFERENCES containers(id),
     kind TEXT NOT NULL, grams REAL NOT NULL, stock_after REAL NOT NULL, lot TEXT NOT NULL,
-    operator TEXT NOT NULL, dose_id TEXT UNIQUE, time REAL NOT NULL, expires TEXT NOT NULL DEFAULT ''
+    operator TEXT NOT NULL, dose_id TEXT UNIQUE, time REAL NOT NULL, expires TEXT NOT NULL DEFAULT '',
+    reason TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS container_changes (
     id INTEGER PRIMARY KEY AUTOINCREMENT, container TEXT NOT NULL REFERENCES containers(id),
@@ -382,6 +383,29 @@ class Formulary:
             self._move(dataclasses.replace(box, lot=lot, expires=expires), "refill", grams, after, operator, None)
         return self.container(container_id)
 
+    def count(self, container_id: str, grams: float, operator: str, reason: str,
+              medicine_code: str | None = None) -> float:
+        """An operator's stock count: the container holds `grams`, whatever the book said (a
+        drawer the camera took for empty, a gallipot whose powder had bridged, a stock take). The
+        book is set to it by a stock move of kind "count" whose grams are the difference (more
+        found: positive), with the operator's reason. The lots and the expiry date stay: what is counted is what was there.
+        Returns the book's stock before."""
+        with transaction(self._db):
+            box = self.container(container_id)
+            if self._retired(container_id):
+                raise FormularyError(f"{container_id} is retired: no cell file has it")
+            if medicine_code is not None and medicine_code != box.medicine_code:
+                raise FormularyError(f"{container_id} holds {box.medicine_code}, not {medicine_code}")
+            if not operator.strip():
+                raise FormularyError(f"{container_id}: a stock count needs an operator")
+            if not reason.strip():
+                raise FormularyError(f"{container_id}: a stock count needs a reason")
+            if not (math.isfinite(grams) and 0.0 <= grams <= box.capacity_g + 1e-9):
+                raise FormularyError(f"{container_id}: a count of {grams!r} g; it holds 0 to "
+                                     f"{box.capacity_g:g} g")
+            self._move(box, "count", grams - box.stock_g, grams, operator, None, reason)
+        return box.stock_g
+
     def refills(self, container_id: str | None = None) -> list[dict]:
         query = ("SELECT container, grams, stock_after, lot, expires, operator, time FROM stock_moves"
                  " WHERE kind = 'refill'")
@@ -430,13 +454,13 @@ class Formulary:
 
     # --- internals -----------------------------------------------------------------------
 
-    def _move(self, box: Container, kind, grams, after, operator, dose_id) -> None:
+    def _move(self, box: Container, kind, grams, after, operator, dose_id, reason="") -> None:
         """Set the stock of `box` to `after` and record the move of its lot (and expiry)."""
         self._db.execute("UPDATE containers SET stock_g = ? WHERE id = ?", (after, box.id))
         self._db.execute(
             "INSERT INTO stock_moves (container, kind, grams, stock_after, lot, operator, dose_id,"
-            " time, expires) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (box.id, kind, grams, after, box.lot, operator, dose_id, self._clock(), box.expires))
+            " time, expires, reason) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (box.id, kind, grams, after, box.lot, operator, dose_id, self._clock(), box.expires, reason))
 
     def _migrate(self) -> None:
         """Bring a database of an earlier version to this schema, keeping what it holds."""
@@ -445,8 +469,11 @@ class Formulary:
             self._db.execute("ALTER TABLE containers ADD COLUMN retired REAL")
         if "expires" not in columns:  # lots recorded before expiry dates were: none known
             self._db.execute("ALTER TABLE containers ADD COLUMN expires TEXT NOT NULL DEFAULT ''")
-        if "expires" not in {r["name"] for r in self._db.execute("PRAGMA table_info(stock_moves)")}:
+        moves = {r["name"] for r in self._db.execute("PRAGMA table_info(stock_moves)")}
+        if "expires" not in moves:
             self._db.execute("ALTER TABLE stock_moves ADD COLUMN expires TEXT NOT NULL DEFAULT ''")
+        if "reason" not in moves:  # moves recorded before stock counts were: none gave one
+            self._db.execute("ALTER TABLE stock_moves ADD COLUMN reason TEXT NOT NULL DEFAULT ''")
         keys = [r["name"] for r in self._db.execute("PRAGMA table_info(claw_calibrations)") if r["pk"]]
         if keys == ["herb_code"]:
             # One row per herb: each row is kept under the method it was stored for (its

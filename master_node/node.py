@@ -2,7 +2,7 @@
 
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
 (latched), /diagnostics (status "master", WARN while authentication is off); services
-~/get_inventory, ~/refill, ~/exchange_bowl, ~/cancel_prescription, ~/trace_lot,
+~/get_inventory, ~/refill, ~/count_stock, ~/exchange_bowl, ~/cancel_prescription, ~/trace_lot,
 ~/get_claw_calibration, ~/set_claw_calibration; action clients
 /<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
@@ -26,8 +26,8 @@ from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
                                Prescription, PrescriptionStatus, SimTruth)
-from dispense_msgs.srv import (CancelPrescription, ExchangeBowl, GetClawCalibration, GetInventory, Refill,
-                               SetClawCalibration, TraceLot)
+from dispense_msgs.srv import (CancelPrescription, CountStock, ExchangeBowl, GetClawCalibration, GetInventory,
+                               Refill, SetClawCalibration, TraceLot)
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin_until_signal
@@ -207,6 +207,7 @@ class MasterNode(Node):
         self.create_subscription(SimTruth, "/sim/ground_truth", self._on_truth, INTAKE)
         self.create_service(GetInventory, "~/get_inventory", self._get_inventory)
         self.create_service(Refill, "~/refill", self._refill)
+        self.create_service(CountStock, "~/count_stock", self._count_stock)
         self.create_service(ExchangeBowl, "~/exchange_bowl", self._exchange_bowl)
         self.create_service(CancelPrescription, "~/cancel_prescription", self._cancel_prescription)
         self.create_service(TraceLot, "~/trace_lot", self._trace_lot)
@@ -502,6 +503,20 @@ class MasterNode(Node):
             return (f"{request.container}: {emptied}+{request.grams:.1f} g of lot {request.lot} "
                     f"(expires {request.expires})")
         self._operator_request("refill", "refill", request, response, refill, (FormularyError, ValueError, KeyError))
+        self._publish_inventory()
+        return response
+
+    def _count_stock(self, request, response):
+        def count():
+            before = self.dispatcher.count_stock(request.container, request.grams, request.operator_id,
+                                                 request.reason, medicine_code=request.medicine_code or None)
+            response.item = [i for i in self._inventory_items() if i.container == request.container][0]
+            message = (f"{request.container}: counted {request.grams:.1f} g, the book said {before:.1f} g "
+                       f"({request.grams - before:+.1f} g; {request.reason})")
+            self.get_logger().info(f"{message} (by {request.operator_id!r})")
+            return message
+        self._operator_request("count_stock", "stock count", request, response, count,
+                               (FormularyError, ValueError, KeyError))
         self._publish_inventory()
         return response
 

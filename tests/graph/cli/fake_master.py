@@ -1,6 +1,6 @@
 """A tiny stand-in for the master, for the `dispense` graph tests.
 
-Serves /master/get_inventory and /master/refill from a fixed stock, and /master/cancel_prescription
+Serves /master/get_inventory, /master/refill and /master/count_stock from a fixed stock, and /master/cancel_prescription
 by repeating what it was asked (refusing an id it never saw); answers each prescription on
 /prescriptions: REJECTED when its id starts with "BAD", REJECTED as DUPLICATE_PRESCRIPTION when it
 has the id of one answered before, else ACCEPTED, then one dose per item (and dose), each with
@@ -19,7 +19,7 @@ from unique_identifier_msgs.msg import UUID
 
 from dispense_msgs.action import DispenseFromGallipot
 from dispense_msgs.msg import DoseRecord, InventoryItem, Prescription, PrescriptionStatus
-from dispense_msgs.srv import CancelPrescription, CheckScale, GetInventory, Refill, TraceLot
+from dispense_msgs.srv import CancelPrescription, CheckScale, CountStock, GetInventory, Refill, TraceLot
 
 # The master's QoS (master_node/node.py).
 LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -48,6 +48,7 @@ class FakeMaster(Node):
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(GetInventory, "~/get_inventory", self.get_inventory)
         self.create_service(Refill, "~/refill", self.refill)
+        self.create_service(CountStock, "~/count_stock", self.count_stock)
         self.create_service(TraceLot, "~/trace_lot", self.trace_lot)
         self.create_service(CheckScale, "/shelf_1/check_scale", self.check_scale)  # a shelf's, stood in for
         self.create_service(CancelPrescription, "~/cancel_prescription", self.cancel)
@@ -67,6 +68,16 @@ class FakeMaster(Node):
             return response
         item.grams += request.grams
         response.success, response.message, response.item = True, f"{item.container}: +{request.grams:.1f} g", item
+        return response
+
+    def count_stock(self, request, response):
+        item = next((i for i in STOCK if i.container == request.container), None)
+        if item is None or not request.reason:
+            response.success, response.message = False, f"stock count refused: {request.container}, {request.reason!r}"
+            return response
+        before, item.grams = item.grams, request.grams
+        response.success, response.item = True, item
+        response.message = f"{item.container}: counted {request.grams:.1f} g, the book said {before:.1f} g"
         return response
 
     def trace_lot(self, request, response):

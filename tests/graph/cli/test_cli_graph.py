@@ -1,4 +1,4 @@
-"""`dispense inventory`, `refill`, `trace-lot`, `check-scale`, `cancel`, `submit [--watch]`, `watch` and
+"""`dispense inventory`, `refill`, `count-stock`, `trace-lot`, `check-scale`, `cancel`, `submit [--watch]`, `watch` and
 `record` + `report` against a stand-in master (and shelf service) over DDS.
 
 The stand-in (fake_master.py) runs in its own process on this test's own ROS_DOMAIN_ID; every
@@ -88,6 +88,15 @@ def test_refill_reports_the_new_stock_or_the_refusal(master):
     refused = dispense(master, "refill", "drawer_9", "50", "--lot", "L-200", "--expires", "2099-12-31", "--operator", "op1")
     assert refused.returncode == cli.EXIT_ERROR
     assert refused.stderr.strip() == "dispense: refill refused: no container drawer_9"
+
+
+def test_count_stock_reports_the_book_set_to_the_count(master):  # after the refill: drawer_1 holds 850 g
+    result = dispense(master, "count-stock", "drawer_1", "612.5", "--reason", "stock take", "--operator", "op1")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == ("drawer_1: counted 612.5 g, the book said 850.0 g; drawer_1 now holds 612.5 g "
+                                     "of Radix Glehniae")
+    no_reason = dispense(master, "count-stock", "drawer_1", "600", "--operator", "op1")
+    assert no_reason.returncode != 0 and "--reason" in no_reason.stderr
 
 
 def test_trace_lot_lists_each_dose_with_its_prescription_and_patient(master):

@@ -1,5 +1,5 @@
 """Operator requests to a master with authentication on, the master in its own process: refills,
-bowl exchanges, cancellations and claw calibrations must be signed by a trusted key, and each signed request is single-use by
+stock counts, bowl exchanges, cancellations and claw calibrations must be signed by a trusted key, and each signed request is single-use by
 its request_id. Every request that passes authentication is kept in the ledger."""
 import json
 import shutil
@@ -12,7 +12,7 @@ from dispense_common.ledger import Ledger
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from dispense_msgs.msg import ClawCalibration, Prescription, PrescriptionStatus
-from dispense_msgs.srv import CancelPrescription, ExchangeBowl, Refill, SetClawCalibration
+from dispense_msgs.srv import CancelPrescription, CountStock, ExchangeBowl, Refill, SetClawCalibration
 from dispense_tools.his_intake import to_message
 from master_node.formulary import DATA_DIR
 from tests.ros_graph import graph_env, python_cmd, running, spinning_node, wait_until
@@ -45,7 +45,10 @@ def master(tmp_path_factory):
         assert exchange.wait_for_service(timeout_sec=TIMEOUT_S)
         cancel = node.create_client(CancelPrescription, "/master/cancel_prescription")
         assert cancel.wait_for_service(timeout_sec=TIMEOUT_S)
-        yield {"refill": refill, "calibrate": calibrate, "exchange": exchange, "cancel": cancel, "node": node,
+        count = node.create_client(CountStock, "/master/count_stock")
+        assert count.wait_for_service(timeout_sec=TIMEOUT_S)
+        yield {"refill": refill, "calibrate": calibrate, "exchange": exchange, "cancel": cancel, "count": count,
+               "node": node,
                "tmp": tmp,
                "key": signing.load_private_key(tmp / "keys" / "op_wu.pem"),
                "rogue": signing.load_private_key(tmp / "rogue" / "op_wu.pem")}
@@ -89,6 +92,26 @@ def test_refills_need_a_trusted_signature_and_a_fresh_request_id(master):
     assert [(r["request_id"], r["accepted"], r["operator_id"]) for r in kept] == [
         ("refill/4", 1, "op_wu"), ("refill/5", 1, "op_wu")]
     assert json.loads(kept[0]["received"])["lot"] == "L-9"
+
+
+def test_a_stock_count_sets_the_book_only_when_signed(master):
+    request = CountStock.Request(container="drawer_2", medicine_code="BEISHASHEN", grams=420.0,
+                                 reason="raked level after EMPTY", operator_id="op_wu", request_id="count_stock/1")
+    refused = call(master["count"], request)
+    assert not refused.success and refused.message.endswith("the count_stock is not signed")
+    request.signature = signing.sign(request, master["key"], "op_wu", kind="count_stock")
+    counted = call(master["count"], request)
+    assert counted.success and counted.item.grams == pytest.approx(420.0), counted.message
+    assert counted.message == ("drawer_2: counted 420.0 g, the book said 500.0 g (-80.0 g; raked level after "
+                               "EMPTY)")
+    replayed = call(master["count"], request)
+    assert not replayed.success and "already used" in replayed.message
+    too_much = CountStock.Request(container="drawer_2", grams=900.0, reason="stock take", operator_id="op_wu",
+                                  request_id="count_stock/2")
+    too_much.signature = signing.sign(too_much, master["key"], "op_wu", kind="count_stock")
+    refused = call(master["count"], too_much)
+    assert not refused.success and refused.message == ("stock count refused: drawer_2: a count of 900.0 g; it "
+                                                       "holds 0 to 500 g")
 
 
 def test_a_calibration_is_stored_only_when_signed(master):

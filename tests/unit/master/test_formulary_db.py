@@ -216,3 +216,38 @@ def test_a_dose_range_without_source_is_a_data_error(tmp_path):
         meds[0]["dose_source"] = " "
     with pytest.raises(FormularyError, match="no source"):
         Formulary(":memory:", data_dir=_edited_data(tmp_path, unsourced))
+
+
+def test_a_count_sets_the_book_to_what_the_container_holds_and_records_the_difference(tmp_path):
+    path = str(tmp_path / "formulary.sqlite")
+    f = Formulary(path, clock=lambda: 99.0)
+    lot = f.container("drawer_2").lot
+    f.decrement("drawer_2", 500.0, "RX-1/1/0/0/empty")  # a drawer the camera took for empty
+    f._db.execute("ALTER TABLE stock_moves DROP COLUMN reason")  # a database from before stock counts
+    f.close()
+    f = Formulary(path, clock=lambda: 99.0)
+    assert f.count("drawer_2", 420.0, "pharm-wu", "raked level", medicine_code="BEISHASHEN") == 0.0
+    assert f.count("drawer_2", 418.5, "pharm-wu", "stock take") == pytest.approx(420.0)
+    box = f.container("drawer_2")
+    assert box.stock_g == pytest.approx(418.5) and box.lot == lot  # the herbs counted are those it held
+    moves = f._db.execute("SELECT kind, grams, stock_after, lot, operator, time, reason FROM stock_moves"
+                          " ORDER BY id").fetchall()
+    assert [tuple(m) for m in moves] == [("dispense", 500.0, 0.0, lot, "", 99.0, ""),
+                                         ("count", 420.0, 420.0, lot, "pharm-wu", 99.0, "raked level"),
+                                         ("count", -1.5, 418.5, lot, "pharm-wu", 99.0, "stock take")]
+    assert f.refills("drawer_2") == []
+    f.close()
+
+
+@pytest.mark.parametrize("grams,operator,reason,code,message", [
+    (10.0, "op", "stock take", "GANCAO", "holds BEISHASHEN"),
+    (-1.0, "op", "stock take", None, "it holds 0 to 500 g"),
+    (501.0, "op", "stock take", None, "it holds 0 to 500 g"),
+    (float("nan"), "op", "stock take", None, "it holds 0 to 500 g"),
+    (10.0, " ", "stock take", None, "needs an operator"),
+    (10.0, "op", "", None, "needs a reason"),
+])
+def test_count_refusals_leave_the_book(formulary, grams, operator, reason, code, message):
+    with pytest.raises(FormularyError, match=message):
+        formulary.count("drawer_2", grams, operator, reason, medicine_code=code)
+    assert formulary.stock("drawer_2") == 500.0

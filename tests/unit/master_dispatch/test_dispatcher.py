@@ -375,6 +375,10 @@ def test_a_container_being_dispensed_from_is_not_refilled_and_its_dose_keeps_its
     with pytest.raises(FormularyError, match=f"{box.id} is being dispensed from.*{in_flight.dose_id}"):
         d.refill(box.id, 50.0, "LOT-NEW", "op_wu", "2099-12-31")
     assert formulary.container(box.id).lot == box.lot and formulary.refills(box.id) == []
+    # nor counted: the count could see the dose's grams gone, and its record take them off again
+    with pytest.raises(FormularyError, match=f"{box.id} is being dispensed from.*; count it once"):
+        d.count_stock(box.id, 350.0, "op_wu", "stock take")
+    assert formulary.stock(box.id) == box.stock_g - 100.0  # as before the count
     # a gallipot no device is at can be refilled meanwhile
     idle = next(c.id for c in formulary.containers() if c.shelf is not None
                 and c.id not in {g.container for g in cell.sent})
