@@ -350,11 +350,7 @@ class Formulary:
         spoilt lot), so what the book says it held is written off (a stock move of kind
         "discard") and only the new lot is in it. A lot past its expiry date is refused."""
         with transaction(self._db):
-            box = self.container(container_id)
-            if self._retired(container_id):
-                raise FormularyError(f"{container_id} is retired: no cell file has it")
-            if medicine_code is not None and medicine_code != box.medicine_code:
-                raise FormularyError(f"{container_id} holds {box.medicine_code}, not {medicine_code}")
+            box = self._stocked(container_id, medicine_code)
             if not (math.isfinite(grams) and grams > 0):
                 raise FormularyError(f"{container_id}: refill of {grams!r} g; it must be positive")
             if not lot.strip() or not operator.strip():
@@ -388,14 +384,10 @@ class Formulary:
         """An operator's stock count: the container holds `grams`, whatever the book said (a
         drawer the camera took for empty, a gallipot whose powder had bridged, a stock take). The
         book is set to it by a stock move of kind "count" whose grams are the difference (more
-        found: positive), with the operator's reason. The lots and the expiry date stay: what is counted is what was there.
-        Returns the book's stock before."""
+        found: positive), with the operator's reason. The lots and the expiry date stay: what is
+        counted is what was there. Returns the book's stock before."""
         with transaction(self._db):
-            box = self.container(container_id)
-            if self._retired(container_id):
-                raise FormularyError(f"{container_id} is retired: no cell file has it")
-            if medicine_code is not None and medicine_code != box.medicine_code:
-                raise FormularyError(f"{container_id} holds {box.medicine_code}, not {medicine_code}")
+            box = self._stocked(container_id, medicine_code)
             if not operator.strip():
                 raise FormularyError(f"{container_id}: a stock count needs an operator")
             if not reason.strip():
@@ -405,6 +397,16 @@ class Formulary:
                                      f"{box.capacity_g:g} g")
             self._move(box, "count", grams - box.stock_g, grams, operator, None, reason)
         return box.stock_g
+
+    def _stocked(self, container_id: str, medicine_code: str | None) -> Container:
+        """The container an operator's stock change is for: in service, and holding
+        `medicine_code` when the operator named one."""
+        box = self.container(container_id)
+        if self._retired(container_id):
+            raise FormularyError(f"{container_id} is retired: no cell file has it")
+        if medicine_code is not None and medicine_code != box.medicine_code:
+            raise FormularyError(f"{container_id} holds {box.medicine_code}, not {medicine_code}")
+        return box
 
     def refills(self, container_id: str | None = None) -> list[dict]:
         query = ("SELECT container, grams, stock_after, lot, expires, operator, time FROM stock_moves"
