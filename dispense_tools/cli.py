@@ -9,6 +9,7 @@
     dispense exchange-bowl CELL PRESCRIPTION_ID --operator ID [--sign KEY]
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense trace-lot LOT
+    dispense show PRESCRIPTION_ID
     dispense check-scale DEVICE GRAMS --operator ID [--adjust] [--sign KEY]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
@@ -431,6 +432,24 @@ def cmd_trace_lot(args) -> int:
     return EXIT_OK
 
 
+def cmd_show(args) -> int:
+    from dispense_msgs.srv import GetPrescription
+
+    with Session(args.timeout) as session:
+        response = session.call(GetPrescription, "/master/get_prescription",
+                                GetPrescription.Request(prescription_id=args.prescription_id))
+    if not response.success:
+        raise CliError(response.message)
+    rows = [[r.dose_id, r.medicine, r.container, r.lot or "-", f"{r.target_g:.2f}",
+             f"{r.measured_g:.2f}", outcome_name(r.outcome), time.strftime("%Y-%m-%d %H:%M", time.localtime(r.end.sec)),
+             r.error_text] for r in response.records]
+    if rows:
+        print("\n".join(table(["dose", "medicine", "container", "lot", "target g", "weighed g", "outcome",
+                               "weighed at", "note"], rows)))
+    print(response.message)
+    return EXIT_OK
+
+
 def cmd_check_scale(args) -> int:
     from dispense_msgs.srv import CheckScale
 
@@ -651,6 +670,10 @@ def _parser() -> argparse.ArgumentParser:
     p = command("trace-lot", cmd_trace_lot, "every dose weighed from a stock lot, with its prescription and "
                 "patient (a supplier's recall)")
     p.add_argument("lot", help="the lot, as its refill named it")
+
+    p = command("show", cmd_show, "the ledger's account of one prescription: its state, every dose weighed for "
+                "it, and where its bowl (packets) went")
+    p.add_argument("prescription_id")
 
     p = command("check-scale", cmd_check_scale, "check a shelf's (or the claw cell's) load cell against a test "
                 "weight put on its empty spoon (pan); exit 1 when it fails: the device is out of service until "

@@ -4,8 +4,9 @@
 
 Topics are found on the graph as they appear; each is subscribed to with its own type, taken raw
 (CDR bytes straight into the bag), with a QoS that matches every publisher, and recorded with the
-QoS its publishers offered, so a transient-local (latched) topic replays latched. Dose records and
-prescription statuses are fsynced to disk the moment they arrive (BagWriter sync topics); the rest
+QoS its publishers offered, so a transient-local (latched) topic replays latched. Dose records,
+prescriptions, their statuses and bowl exchanges are fsynced to disk the moment they arrive
+(BagWriter sync topics); the rest
 reaches the file within --flush-period. SIGINT or SIGTERM closes the bag and exits 0.
 """
 from __future__ import annotations
@@ -31,6 +32,8 @@ DEFAULT_TOPICS = (
     "/prescriptions",
     "/prescription_status",
     "/dose_records",
+    "/bowl_exchanges",
+    "/**/lift/bowl",
     "/**/_action/feedback",
     "/**/_action/status",
     "/**/weight",
@@ -39,7 +42,7 @@ DEFAULT_TOPICS = (
     "/sim/ground_truth",
 )
 # The audit trail: each of these is on disk before the recorder takes the next message.
-DEFAULT_SYNC_TOPICS = ("/dose_records", "/prescription_status", "/prescriptions")
+DEFAULT_SYNC_TOPICS = ("/dose_records", "/prescription_status", "/prescriptions", "/bowl_exchanges")
 DEFAULT_EXCLUDE = r"^/clock$"
 # assumption: 1000 queued messages per topic ride out a ~50 ms stall (a chunk compressed and
 # fsynced) at 20 000 msgs/s; rosbag2's C++ recorder asks for 10.

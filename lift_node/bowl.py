@@ -70,10 +70,23 @@ class LiftSchedule:
             self._waiting.popleft()
             self._held_by = shelf
             self._arrived = False
-            if self.bowl is None or self.bowl.prescription_id != prescription_id:
-                self._bowls += 1
-                self.bowl = Bowl(f"bowl_{self._bowls}", prescription_id)
+            if self.bowl is None or self.bowl.prescription_id not in ("", prescription_id):
+                self._new_bowl()
+            self.bowl.prescription_id = prescription_id  # a clean bowl is the next prescription's
             return ahead
+
+    def exchanged(self, prescription_id: str) -> bool:
+        """An operator took `prescription_id`'s bowl off and put a clean one on (the master's
+        word): False if the bowl on the lift is not that prescription's."""
+        with self._cv:
+            if self.bowl is None or self.bowl.prescription_id != prescription_id or not prescription_id:
+                return False
+            self._new_bowl()
+            return True
+
+    def _new_bowl(self) -> None:
+        self._bowls += 1
+        self.bowl = Bowl(f"bowl_{self._bowls}", "")
 
     def arrived(self, shelf: int) -> None:
         """The lift is at the shelf that holds it: its hold runs from now, not from its turn, so

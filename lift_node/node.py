@@ -1,7 +1,8 @@
 """Lift node: brings the mixing bowl to a shelf when that shelf's spoon is full.
 
 Action bring_bowl_to_shelf (goals served in arrival order; the lift holds at the shelf until
-release_bowl), service release_bowl, latched topic bowl (what has been poured so far), axis
+release_bowl), service release_bowl, latched topic bowl (what has been poured so far; a clean
+bowl once the master's /bowl_exchanges says its prescription's bowl was taken away), axis
 telemetry, status and diagnostics. Scheduling is lift_node.bowl (ROS-free). The shelves' own
 platform state (<shelves_namespace>/shelf_N/platform, latched) tells it where their platforms are: it homes
 only once every shelf's platform is seen in (a restarted lift does not know who held it), and a
@@ -19,7 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 from dispense_common import errors
 from dispense_common.errors import DeviceError
 from dispense_msgs.action import BringBowlToShelf
-from dispense_msgs.msg import AxisState, BowlContents
+from dispense_msgs.msg import AxisState, BowlContents, BowlExchange
 from dispense_msgs.srv import ReleaseBowl
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
 from dispense_tools.spin import spin_until_signal
@@ -59,6 +60,7 @@ class LiftNode(DeviceNode):
         self._bowl_pub = self.create_publisher(BowlContents, "bowl", LATCHED)
         self._axis_pub = self.create_publisher(AxisState, "axis", TELEMETRY)
         self.create_service(ReleaseBowl, "release_bowl", self._on_release, callback_group=group)
+        self.create_subscription(BowlExchange, "/bowl_exchanges", self._on_exchange, LATCHED)
         self._group = group
         self._server = None
         shelves = self.param("shelves_namespace") or self.get_namespace().rsplit("/", 1)[0]
@@ -254,6 +256,11 @@ class LiftNode(DeviceNode):
         self._unkept()
         self._publish_bowl()
         return response
+
+    def _on_exchange(self, msg):
+        if self.schedule.exchanged(msg.prescription_id):
+            self.get_logger().info(f"bowl of {msg.prescription_id} taken off by {msg.operator_id}: a clean bowl")
+            self._publish_bowl()
 
     def _publish_bowl(self):
         bowl = self.schedule.bowl

@@ -40,6 +40,7 @@ from typing import Callable, Iterable
 from dispense_common import errors
 from dispense_common.ledger import (OUTCOME_CANCELLED, OUTCOME_FAILED, OUTCOME_OK,
                                     OUTCOME_OUT_OF_TOLERANCE, DoseRecord, Ledger)
+from master_node.account import Account, account
 from master_node.formulary import LOT_SEPARATOR, Formulary, FormularyError
 from master_node.planning import Goal, PlanConfig, plan
 from master_node.validation import MAX_ID_LENGTH, Prescription, validate
@@ -667,6 +668,12 @@ class Dispatcher:
         with self._lock:
             return self.ledger.records_with_lot(lot, LOT_SEPARATOR)
 
+    def account(self, prescription_id: str) -> Account | None:
+        """The ledger's account of a prescription (master_node.account), None if never received."""
+        with self._lock:
+            return account(self.ledger, prescription_id,
+                           lambda cell: RECEPTACLE.get(self._cell_kind.get(cell), "bowl"))
+
     def queue_busy(self, queue: str) -> bool:
         with self._lock:
             return queue in self._in_flight or bool(self._queues.get(queue))
@@ -741,8 +748,16 @@ class Dispatcher:
         """Record and publish an order's progress, or its final state once nothing is owed."""
         update = self._progress(order)
         self.ledger.set_prescription_state(order.prescription_id, _LEDGER_STATE[update.state],
-                                           update.reason if update.state == FAILED else "")
+                                           self._why_failed(order) if update.state == FAILED else "")
         self.publish_status(update)
+
+    @staticmethod
+    def _why_failed(order: _Order) -> str:
+        """Why an ended order failed: its cancellation, or its failed doses. The ledger keeps
+        this; the status adds what to do with its bowl (packets), which does not stay true."""
+        if order.cancelled:
+            return f"{order.cancelled}; {order.done - len(order.failed)} of {order.total} doses dispensed"
+        return "; ".join(f"{i}: {t}" for i, t in order.failed)
 
     def _progress(self, order: _Order) -> StatusUpdate:
         """An order's status once a dose of it is recorded: its progress, or its final state once
@@ -755,19 +770,11 @@ class Dispatcher:
         if not finished:
             return StatusUpdate(order.prescription_id, IN_PROGRESS, done=order.done, total=order.total,
                                 cell=order.cell)
-        if order.cancelled:
-            dispensed = order.done - len(order.failed)
-            bowl = self._bowl_full(order)
-            reason = "; ".join(r for r in (order.cancelled, f"{dispensed} of {order.total} doses dispensed", bowl) if r)
-            return StatusUpdate(order.prescription_id, FAILED, "CANCELLED", reason, "", order.done, order.total,
+        if order.cancelled or order.failed:
+            reason = "; ".join(r for r in (self._why_failed(order), self._bowl_full(order)) if r)
+            code, item = ("CANCELLED", "") if order.cancelled else ("DOSE_FAILED", order.failed[0][0])
+            return StatusUpdate(order.prescription_id, FAILED, code, reason, item, order.done, order.total,
                                 order.cell)
-        if order.failed:
-            item = order.failed[0][0]
-            failures = "; ".join(f"{i}: {t}" for i, t in order.failed)
-            bowl = self._bowl_full(order)
-            reason = f"{failures}; {bowl}" if bowl else failures
-            return StatusUpdate(order.prescription_id, FAILED, "DOSE_FAILED", reason, item,
-                                order.done, order.total, order.cell)
         return StatusUpdate(order.prescription_id, DONE, reason=self._bowl_full(order), done=order.done,
                             total=order.total, cell=order.cell)
 

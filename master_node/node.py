@@ -1,9 +1,9 @@
 """Master node: prescriptions from /prescriptions become device goals; every dose is recorded.
 
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
-(latched), /diagnostics (status "master", WARN while authentication is off); services
+(latched), /bowl_exchanges (latched), /diagnostics (status "master", WARN while authentication is off); services
 ~/get_inventory, ~/refill, ~/count_stock, ~/exchange_bowl, ~/cancel_prescription, ~/trace_lot,
-~/get_claw_calibration, ~/set_claw_calibration; action clients
+~/get_prescription, ~/get_claw_calibration, ~/set_claw_calibration; action clients
 /<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
 """
@@ -24,10 +24,10 @@ from dispense_common import errors, signing, state_lock, units
 from dispense_common.ledger import DatabaseFileError, Ledger
 from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
-from dispense_msgs.msg import (ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
+from dispense_msgs.msg import (BowlExchange, ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
                                Prescription, PrescriptionStatus, SimTruth)
 from dispense_msgs.srv import (CancelPrescription, CountStock, ExchangeBowl, GetClawCalibration, GetInventory,
-                               Refill, SetClawCalibration, TraceLot)
+                               GetPrescription, Refill, SetClawCalibration, TraceLot)
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin_until_signal
@@ -168,6 +168,7 @@ class MasterNode(Node):
         self._status_pub = self.create_publisher(PrescriptionStatus, "/prescription_status", LATCHED)
         self._record_pub = self.create_publisher(DoseRecord, "/dose_records", RECORDS)
         self._inventory_pub = self.create_publisher(Inventory, "/inventory", LATCHED)
+        self._exchange_pub = self.create_publisher(BowlExchange, "/bowl_exchanges", LATCHED)
 
         # The master runs on one thread (main() below) and no callback blocks: the order book,
         # the ledger and the outbox each have one writer.
@@ -211,6 +212,7 @@ class MasterNode(Node):
         self.create_service(ExchangeBowl, "~/exchange_bowl", self._exchange_bowl)
         self.create_service(CancelPrescription, "~/cancel_prescription", self._cancel_prescription)
         self.create_service(TraceLot, "~/trace_lot", self._trace_lot)
+        self.create_service(GetPrescription, "~/get_prescription", self._get_prescription)
         self.create_service(GetClawCalibration, "~/get_claw_calibration", self._get_calibration)
         self.create_service(SetClawCalibration, "~/set_claw_calibration", self._set_calibration)
         # A device node that restarts publishes its status afresh: its sequence numbers start
@@ -524,6 +526,9 @@ class MasterNode(Node):
         def exchange():
             message = self.dispatcher.exchange_bowl(request.cell, request.prescription_id, request.operator_id)
             self.get_logger().info(f"{message} (by {request.operator_id!r})")
+            self._exchange_pub.publish(BowlExchange(
+                stamp=self.get_clock().now().to_msg(), cell=request.cell, prescription_id=request.prescription_id,
+                operator_id=request.operator_id))
             return message
         return self._operator_request("exchange_bowl", "bowl exchange", request, response, exchange)
 
@@ -548,6 +553,21 @@ class MasterNode(Node):
         response.patients = [patient for _, patient in found]
         response.success = True
         response.message = lot_summary(lot, [rec for rec, _ in found], response.patients)
+        return response
+
+    def _get_prescription(self, request, response):
+        found = self.dispatcher.account(request.prescription_id.strip())
+        if found is None:
+            response.success = False
+            response.message = f"the ledger holds no prescription {request.prescription_id.strip()!r}"
+            return response
+        response.success, response.message = True, found.summary()
+        response.state, response.reason, response.patient = found.state, found.reason, found.patient
+        response.received_json = json.dumps(found.received, ensure_ascii=False, sort_keys=True)
+        response.received = to_time_msg(found.received_time)
+        response.doses_planned = found.doses_planned
+        response.records = [record_msg(rec) for rec in found.records]
+        response.bowl = found.bowl
         return response
 
     def _get_calibration(self, request, response):

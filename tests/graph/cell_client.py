@@ -29,13 +29,14 @@ class CellClient(Node):
         self.statuses: dict[str, list] = {}
         self.records: dict[str, DoseRecord] = {}
         self.truth: dict[str, float] = {}
-        self.bowl: BowlContents | None = None
+        self.bowl: BowlContents | None = None  # the latest of self.bowls
+        self.bowls: list[BowlContents] = []
         self.create_subscription(PrescriptionStatus, "/prescription_status", self._status, LATCHED)
         self.create_subscription(DoseRecord, "/dose_records", self._record, LATCHED)
         self.create_subscription(SimTruth, "/sim/ground_truth", self._truth,
                                  QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(BowlContents, "/lift/bowl", self._bowl, QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.pub = self.create_publisher(Prescription, "/prescriptions",
                                          QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
 
@@ -55,7 +56,9 @@ class CellClient(Node):
             self.truth[key] = self.truth.get(key, 0.0) + msg.true_g
 
     def _bowl(self, msg):
-        self.bowl = msg
+        with self.lock:
+            self.bowls.append(msg)
+            self.bowl = msg
 
     def submit(self, order: dict) -> None:
         self.pub.publish(to_message(order))

@@ -1,5 +1,6 @@
 """One bowl per prescription, over DDS: a powder cell's next granule prescription waits until an
-operator confirms, with `dispense exchange-bowl`, that the last one's bowl was taken off the lift."""
+operator confirms, with `dispense exchange-bowl`, that the last one's bowl was taken off the lift;
+the lift then shows a clean bowl, and `dispense show` tells, from the master's ledger, who took it."""
 import os
 import subprocess
 import time
@@ -17,9 +18,8 @@ FIRST = granules("RX-BOWL-1", [("Chinese Angelica", 0.8, "g")], doses=1)
 SECOND = granules("RX-BOWL-2", [("Chinese Angelica", 0.6, "g")], doses=1)
 
 
-def exchange_bowl(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
-                           *python_cmd("-m", "dispense_tools.cli", "exchange-bowl", *args)],
+def dispense(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60", *python_cmd("-m", "dispense_tools.cli", *args)],
                           env=dict(os.environ), capture_output=True, text=True, timeout=90)
 
 
@@ -37,15 +37,29 @@ def test_the_next_prescription_waits_for_the_bowl_to_be_taken_away(tmp_path):
         time.sleep(3.0)  # at 60x: three simulated minutes in which nothing of RX-BOWL-2 may move
         assert not cell.records_of(SECOND["id"]) and cell.bowl.prescription_id == FIRST["id"]
 
-        wrong = exchange_bowl("powder", SECOND["id"], "--operator", "tech-7")
+        wrong = dispense("exchange-bowl", "powder", SECOND["id"], "--operator", "tech-7")
         assert wrong.returncode == 1
         assert "holds 'RX-BOWL-1', not 'RX-BOWL-2'" in wrong.stderr, wrong.stderr
-        right = exchange_bowl("powder", FIRST["id"], "--operator", "tech-7")
+        right = dispense("exchange-bowl", "powder", FIRST["id"], "--operator", "tech-7")
         assert right.returncode == 0, right.stderr
         assert "bowl of RX-BOWL-1 taken off cell 'powder'" in right.stdout
+        [record] = cell.records_of(FIRST["id"])
+        shown = dispense("show", FIRST["id"])
+        assert shown.returncode == 0, shown.stderr
+        table, summary = shown.stdout.splitlines()[2], shown.stdout.splitlines()[-1]
+        assert table.split()[:2] == [record.dose_id, record.medicine.split()[0]], shown.stdout
+        assert f"{record.measured_g:.2f}" in table and "OK" in table.split()
+        assert summary.startswith(f"RX-BOWL-1: done; 1 of 1 doses recorded, {record.measured_g:.2f} g weighed; "
+                                  "its bowl taken off cell 'powder' by tech-7 at "), summary
+        unknown = dispense("show", "RX-NEVER")
+        assert unknown.returncode == 1 and "the ledger holds no prescription 'RX-NEVER'" in unknown.stderr
 
         second = cell.final(SECOND["id"], 150)
         assert second is not None and second.state == PrescriptionStatus.DONE, second
         assert cell.bowl.prescription_id == SECOND["id"]
+        # Between the two, /lift/bowl showed the clean bowl the operator put on, which took RX-BOWL-2.
+        shown = [(b.prescription_id, b.total_g) for b in cell.bowls if b.bowl_id == cell.bowl.bowl_id]
+        assert shown[0] == ("", 0.0) and shown[-1][0] == SECOND["id"], shown
+        assert all(b.bowl_id != cell.bowl.bowl_id for b in cell.bowls if b.prescription_id == FIRST["id"])
         assert [r.measured_g for r in cell.records_of(SECOND["id"])] == pytest.approx([cell.bowl.total_g])
         assert not launcher.check(), "a node died"

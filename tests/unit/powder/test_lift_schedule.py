@@ -89,3 +89,21 @@ def test_the_hold_does_not_lapse_while_the_lift_is_still_on_its_way():
     clock.now = 421.0
     other.join(2.0)
     assert not other.is_alive() and schedule.held_by == 2
+
+
+def test_a_bowl_taken_away_leaves_a_clean_one_for_the_next_prescription():
+    schedule = LiftSchedule(platforms_in, clock=Clock())
+    assert not schedule.exchanged("RX-1")  # no bowl yet
+    schedule.wait_turn(1, "RX-1")
+    schedule.release(1, "RX-1/0/0/0", "Chinese Angelica", 3.0)
+    first = schedule.bowl
+    assert not schedule.exchanged("RX-0") and schedule.bowl is first  # not the bowl on the lift
+    assert schedule.exchanged("RX-1")
+    clean = schedule.bowl
+    assert clean.bowl_id != first.bowl_id and (clean.prescription_id, clean.dose_ids, clean.total_g) == ("", [], 0.0)
+    assert not schedule.exchanged("")  # a clean bowl is taken for no prescription
+    schedule.wait_turn(2, "RX-2")
+    assert schedule.bowl is clean and clean.prescription_id == "RX-2"
+    schedule.release(2, "RX-2/0/0/0", "Barbary Wolfberry", 2.0)
+    schedule.wait_turn(1, "RX-3")  # a prescription whose bowl was not confirmed taken away gets a new one all the same
+    assert schedule.bowl is not clean and schedule.bowl.prescription_id == "RX-3"
