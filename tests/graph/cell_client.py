@@ -76,6 +76,12 @@ class CellClient(Node):
             time.sleep(0.05)
         return None
 
+    def bowl_of(self, pid: str) -> BowlContents | None:
+        """What the lift last said the bowl of `pid` held: once that bowl is taken away, /lift/bowl
+        shows a clean one."""
+        with self.lock:
+            return next((b for b in reversed(self.bowls) if b.prescription_id == pid), None)
+
     def records_of(self, pid: str) -> list[DoseRecord]:
         with self.lock:
             return sorted((r for r in self.records.values() if r.prescription_id == pid),

@@ -51,8 +51,8 @@ def test_prescription_in_dose_records_out_bowl_matches_truth(tmp_path):
             assert true_g is not None, f"no ground truth for {r.dose_id}"
             assert abs(true_g - r.target_g) <= r.tolerance_g, (r.dose_id, true_g, r.target_g)
             assert r.within_tolerance and r.error_code == 0
-        assert cell.bowl is not None and cell.bowl.prescription_id == GOOD["id"]
-        assert cell.bowl.total_g == pytest.approx(sum(r.measured_g for r in records), abs=1e-6)
+        bowl = cell.bowl_of(GOOD["id"])
+        assert bowl is not None and bowl.total_g == pytest.approx(sum(r.measured_g for r in records), abs=1e-6)
         bowl_truth = sum(g for (dose, dest), g in cell.truth.items()
                          if dest == "bowl" and dose.startswith(GOOD["id"]))
         assert bowl_truth == pytest.approx(sum(r.target_g for r in records), abs=0.3)
