@@ -65,7 +65,6 @@ class TimedClient(CellClient):
         super().__init__(context, **operator)
         self.record_ns: dict[str, int] = {}
         self.final_ns: dict[str, int] = {}
-        self.bowls: set[tuple[str, str]] = set()  # (bowl id, prescription id) the lift reported
 
     def _record(self, msg):
         self.record_ns.setdefault(msg.dose_id, time.monotonic_ns())
@@ -76,10 +75,6 @@ class TimedClient(CellClient):
         if msg.state in FINAL and msg.code != "DUPLICATE_PRESCRIPTION":
             self.final_ns.setdefault(msg.prescription_id, now)
         super()._status(msg)
-
-    def _bowl(self, msg):
-        self.bowls.add((msg.bowl_id, msg.prescription_id))
-        super()._bowl(msg)
 
     def publish(self, order: dict) -> int:
         """Publish a prescription; CLOCK_MONOTONIC ns just before it left."""

@@ -338,7 +338,8 @@ def scale(run_dir: pathlib.Path, shelves: int, count: int, items: int, rate: flo
         idle0, idle1, t0, t1, ids, finished, exited = idle_then_orders(launcher, client, orders, timeout_s)
         after = sample_all(launcher.procs)
         states = [client.statuses[p][-1].state for p in ids if client.statuses.get(p)]
-        bowls = len({bowl for bowl, _ in client.bowls})
+        # A clean bowl put on once the last one was taken away holds no prescription yet.
+        bowls = len({b.bowl_id for b in client.bowls if b.prescription_id})
     frames = FrameIndex(read_frame_log(cell_dir / "frames.tsv"))
     sim_s, wall_s = frames.sim_at(t1) - frames.sim_at(t0), (t1 - t0) / 1e9
     # What a process spends while the cell is idle grows with simulated time (its telemetry,
