@@ -441,11 +441,11 @@ def cmd_show(args) -> int:
     if not response.success:
         raise CliError(response.message)
     rows = [[r.dose_id, r.medicine, r.container, r.lot or "-", f"{r.target_g:.2f}",
-             f"{r.measured_g:.2f}", outcome_name(r.outcome), time.strftime("%Y-%m-%d %H:%M", time.localtime(r.end.sec)),
-             r.error_text] for r in response.records]
+             f"{r.measured_g:.2f}", outcome_name(r.outcome), time.strftime("%Y-%m-%d %H:%M", time.localtime(t.sec)),
+             r.error_text] for r, t in zip(response.records, response.recorded)]
     if rows:
         print("\n".join(table(["dose", "medicine", "container", "lot", "target g", "weighed g", "outcome",
-                               "weighed at", "note"], rows)))
+                               "recorded", "note"], rows)))
     print(response.message)
     return EXIT_OK
 

@@ -22,6 +22,9 @@ class Account:
     received_time: float
     doses_planned: int
     records: list[DoseRecord] = field(default_factory=list)
+    # When the ledger stored each record, by the master's clock: the records' own start and end
+    # are the devices' (simulated time, on the simulated cell).
+    recorded: list[float] = field(default_factory=list)
     bowl: str = ""
 
     def summary(self) -> str:
@@ -50,8 +53,11 @@ def account(ledger: Ledger, prescription_id: str, receptacle: Callable[[str], st
         return None
     received = rx["received"]
     bowls = [b for b in ledger.bowls() if b["prescription_id"] == prescription_id]
+    doses = ledger.doses(prescription_id)
+    stored = {d["dose_id"]: d["updated"] for d in doses}  # a dose's last change is its record
+    records = ledger.records(prescription_id)
     return Account(prescription_id, rx["state"], rx["reason"], str(received.get("patient") or ""), received,
-                   rx["created"], len(ledger.doses(prescription_id)), ledger.records(prescription_id),
+                   rx["created"], len(doses), records, [stored[r.dose_id] for r in records],
                    "; ".join(_bowl_text(b, receptacle(b["cell"])) for b in bowls))
 
 

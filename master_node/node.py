@@ -567,6 +567,7 @@ class MasterNode(Node):
         response.received = to_time_msg(found.received_time)
         response.doses_planned = found.doses_planned
         response.records = [record_msg(rec) for rec in found.records]
+        response.recorded = [to_time_msg(t) for t in found.recorded]
         response.bowl = found.bowl
         return response
 

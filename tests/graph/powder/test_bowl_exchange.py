@@ -2,6 +2,7 @@
 operator confirms, with `dispense exchange-bowl`, that the last one's bowl was taken off the lift;
 the lift then shows a clean bowl, and `dispense show` tells, from the master's ledger, who took it."""
 import os
+import re
 import subprocess
 import time
 
@@ -49,6 +50,9 @@ def test_the_next_prescription_waits_for_the_bowl_to_be_taken_away(tmp_path):
         table, summary = shown.stdout.splitlines()[2], shown.stdout.splitlines()[-1]
         assert table.split()[:2] == [record.dose_id, record.medicine.split()[0]], shown.stdout
         assert f"{record.measured_g:.2f}" in table and "OK" in table.split()
+        # When the ledger stored it, by the master's clock, not the devices' simulated one.
+        recorded = time.strptime(re.search(r"\d{4}-\d\d-\d\d \d\d:\d\d", table).group(), "%Y-%m-%d %H:%M")
+        assert abs(time.time() - time.mktime(recorded)) < 600, table
         assert summary.startswith(f"RX-BOWL-1: done; 1 of 1 doses recorded, {record.measured_g:.2f} g weighed; "
                                   "its bowl taken off cell 'powder' by tech-7 at "), summary
         unknown = dispense("show", "RX-NEVER")

@@ -21,6 +21,7 @@ def test_an_account_tells_each_dose_and_where_the_bowl_went(stores):
     failed = d.account("RX-G1")
     assert failed.state == "failed" and "guide stalled twice" in failed.reason
     assert [r.outcome for r in failed.records] == [OUTCOME_OK] + [OUTCOME_FAILED] * (len(failed.records) - 1)
+    assert failed.recorded == [d["updated"] for d in ledger.doses("RX-G1")]  # stored in planned order
     assert [(i["medicine"], i["amount"]) for i in failed.received["items"]] == [
         (i["medicine"], i["amount"]) for i in GRANULES["items"]]
     assert re.fullmatch(r"RX-G1 \(patient P-7\): failed; 3 of 3 doses recorded, 3\.78 g weighed, 2 failed; "
