@@ -10,6 +10,7 @@
     dispense cancel PRESCRIPTION_ID --operator ID --reason TEXT [--sign KEY]
     dispense trace-lot LOT
     dispense show PRESCRIPTION_ID
+    dispense stock-card CONTAINER [--last N]
     dispense check-scale DEVICE GRAMS --operator ID [--adjust] [--sign KEY]
     dispense reassign-container CONTAINER [CONTAINER ...] --operator ID --reason TEXT
     dispense calibrate HERB|--all [--seed N] [--json FILE]
@@ -450,6 +451,29 @@ def cmd_show(args) -> int:
     return EXIT_OK
 
 
+def cmd_stock_card(args) -> int:
+    from dispense_msgs.srv import GetStockCard
+
+    with Session(args.timeout) as session:
+        response = session.call(GetStockCard, "/master/get_stock_card",
+                                GetStockCard.Request(container=args.container, last=args.last))
+    if not response.success:
+        raise CliError(response.message)
+    rows = [[time.strftime("%Y-%m-%d %H:%M", time.localtime(m.stamp.sec)), m.kind,
+             f"{m.change_g:+.2f}" if m.kind != "reassign" else "set", f"{m.stock_g:.2f}", m.lot, m.operator_id or "-",
+             m.dose_id or m.reason] for m in response.moves]
+    if rows:
+        print("\n".join(table(["when", "move", "change g", "stock g", "lot", "operator", "dose or reason"], rows)))
+    print(response.message)
+    return EXIT_OK
+
+
+def _moves(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= 2 ** 32 - 1:  # GetStockCard's uint32
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of moves (1 or more)")
+    return int(text)
+
+
 def cmd_check_scale(args) -> int:
     from dispense_msgs.srv import CheckScale
 
@@ -670,6 +694,11 @@ def _parser() -> argparse.ArgumentParser:
     p = command("trace-lot", cmd_trace_lot, "every dose weighed from a stock lot, with its prescription and "
                 "patient (a supplier's recall)")
     p.add_argument("lot", help="the lot, as its refill named it")
+
+    p = command("stock-card", cmd_stock_card, "a container's stock card: every dose, refill, discard and count "
+                "of its book stock, with the stock after each")
+    p.add_argument("container", help="e.g. shelf_1/slot_3 or drawer_2")
+    p.add_argument("--last", type=_moves, default=0, metavar="N", help="only the latest N moves")
 
     p = command("show", cmd_show, "the ledger's account of one prescription: its state, every dose weighed for "
                 "it, and where its bowl (packets) went")

@@ -217,6 +217,9 @@ CREATE TABLE IF NOT EXISTS container_changes (
 );
 {_CLAW_CALIBRATIONS}
 """
+# How each kind of stock move changes the book: its grams out, in, signed already (a count), or
+# none (a reassignment sets the stock the cell file gives).
+_MOVE_SIGN = {"dispense": -1.0, "discard": -1.0, "retire": -1.0, "refill": 1.0, "count": 1.0, "reassign": 0.0}
 # What a container is, as against what it holds: a record that differs from its file in any of
 # these is not the container the devices and the simulator see.
 IDENTITY = ("cell", "form", "medicine_code", "tag", "capacity_g", "shelf", "slot")
@@ -416,6 +419,18 @@ class Formulary:
             query += " AND container = ?"
             args = (container_id,)
         return [dict(r) for r in self._db.execute(query + " ORDER BY id", args)]
+
+    def stock_card(self, container_id: str, last: int = 0) -> list[dict]:
+        """The container's stock card: each move of its book stock, oldest first (the latest
+        `last` only, unless 0), with `change_g` signed (+ into the book, - out of it; 0 for a
+        reassignment, whose `stock_after` is what the cell file set). KeyError for a container
+        the formulary never had."""
+        self.container(container_id)
+        rows = self._db.execute(
+            "SELECT * FROM (SELECT id, kind, grams, stock_after, lot, expires, operator, dose_id, reason, time"
+            " FROM stock_moves WHERE container = ? ORDER BY id DESC" + (" LIMIT ?" if last else "") + ")"
+            " ORDER BY id", (container_id, last) if last else (container_id,))
+        return [dict(r, change_g=_MOVE_SIGN[r["kind"]] * r["grams"]) for r in rows]
 
     def today(self) -> datetime.date:
         """The pharmacy's date, by the formulary's clock (the day a lot's expiry is judged by)."""

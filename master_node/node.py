@@ -3,7 +3,7 @@
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
 (latched), /bowl_exchanges (latched), /diagnostics (status "master", WARN while authentication is off); services
 ~/get_inventory, ~/refill, ~/count_stock, ~/exchange_bowl, ~/cancel_prescription, ~/trace_lot,
-~/get_prescription, ~/get_claw_calibration, ~/set_claw_calibration; action clients
+~/get_prescription, ~/get_stock_card, ~/get_claw_calibration, ~/set_claw_calibration; action clients
 /<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
 """
@@ -25,9 +25,9 @@ from dispense_common.ledger import DatabaseFileError, Ledger
 from dispense_common.signing import AuthError, Verifier
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
 from dispense_msgs.msg import (BowlExchange, ClawCalibration, DeviceStatus, DoseRecord, Inventory, InventoryItem,
-                               Prescription, PrescriptionStatus, SimTruth)
+                               Prescription, PrescriptionStatus, SimTruth, StockMove)
 from dispense_msgs.srv import (CancelPrescription, CountStock, ExchangeBowl, GetClawCalibration, GetInventory,
-                               GetPrescription, Refill, SetClawCalibration, TraceLot)
+                               GetPrescription, GetStockCard, Refill, SetClawCalibration, TraceLot)
 from dispense_tools import diagnostics
 from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin_until_signal
@@ -213,6 +213,7 @@ class MasterNode(Node):
         self.create_service(CancelPrescription, "~/cancel_prescription", self._cancel_prescription)
         self.create_service(TraceLot, "~/trace_lot", self._trace_lot)
         self.create_service(GetPrescription, "~/get_prescription", self._get_prescription)
+        self.create_service(GetStockCard, "~/get_stock_card", self._get_stock_card)
         self.create_service(GetClawCalibration, "~/get_claw_calibration", self._get_calibration)
         self.create_service(SetClawCalibration, "~/set_claw_calibration", self._set_calibration)
         # A device node that restarts publishes its status afresh: its sequence numbers start
@@ -569,6 +570,24 @@ class MasterNode(Node):
         response.records = [record_msg(rec) for rec in found.records]
         response.recorded = [to_time_msg(t) for t in found.recorded]
         response.bowl = found.bowl
+        return response
+
+    def _get_stock_card(self, request, response):
+        container = request.container.strip()
+        try:
+            box = self.formulary.container(container)
+        except KeyError:
+            response.success, response.message = False, f"the formulary has no container {container!r}"
+            return response
+        moves = self.formulary.stock_card(container, request.last)
+        response.moves = [StockMove(
+            stamp=to_time_msg(m["time"]), kind=m["kind"], change_g=float(m["change_g"]),
+            stock_g=float(m["stock_after"]), lot=m["lot"], expires=m["expires"], operator_id=m["operator"],
+            dose_id=m["dose_id"] or "", reason=m["reason"]) for m in moves]
+        shown = f"the latest {len(moves)} moves" if request.last else f"{len(moves)} moves"
+        response.success = True
+        response.message = (f"{container} ({box.medicine_code} {self.formulary.medicine(box.medicine_code).label}): "
+                            f"{shown}; {box.stock_g:.1f} g on the book")
         return response
 
     def _get_calibration(self, request, response):

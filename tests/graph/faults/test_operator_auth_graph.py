@@ -3,6 +3,7 @@ stock counts, bowl exchanges, cancellations and claw calibrations must be signed
 its request_id. Every request that passes authentication is kept in the ledger."""
 import json
 import shutil
+import subprocess
 import threading
 
 import pytest
@@ -48,7 +49,7 @@ def master(tmp_path_factory):
         count = node.create_client(CountStock, "/master/count_stock")
         assert count.wait_for_service(timeout_sec=TIMEOUT_S)
         yield {"refill": refill, "calibrate": calibrate, "exchange": exchange, "cancel": cancel, "count": count,
-               "node": node,
+               "node": node, "env": env,
                "tmp": tmp,
                "key": signing.load_private_key(tmp / "keys" / "op_wu.pem"),
                "rogue": signing.load_private_key(tmp / "rogue" / "op_wu.pem")}
@@ -112,6 +113,21 @@ def test_a_stock_count_sets_the_book_only_when_signed(master):
     refused = call(master["count"], too_much)
     assert not refused.success and refused.message == ("stock count refused: drawer_2: a count of 900.0 g; it "
                                                        "holds 0 to 500 g")
+
+
+def test_the_stock_card_shows_the_signed_count_and_not_the_refused_ones(master):
+    card = subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
+                           *python_cmd("-m", "dispense_tools.cli", "stock-card", "drawer_2")],
+                          env=master["env"], capture_output=True, text=True, timeout=90)
+    assert card.returncode == 0, card.stderr
+    *rows, summary = card.stdout.splitlines()
+    assert rows[-1].split()[2:5] == ["count", "-80.00", "420.00"] and rows[-1].endswith("raked level after EMPTY")
+    assert sum(" count " in row for row in rows) == 1  # the unsigned, replayed and too large ones left no move
+    assert summary.startswith("drawer_2 (BEISHASHEN ") and summary.endswith("420.0 g on the book")
+    unknown = subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
+                              *python_cmd("-m", "dispense_tools.cli", "stock-card", "drawer_9")],
+                             env=master["env"], capture_output=True, text=True, timeout=90)
+    assert unknown.returncode == 1 and "the formulary has no container 'drawer_9'" in unknown.stderr
 
 
 def test_a_calibration_is_stored_only_when_signed(master):

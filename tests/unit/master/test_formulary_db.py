@@ -230,11 +230,11 @@ def test_a_count_sets_the_book_to_what_the_container_holds_and_records_the_diffe
     assert f.count("drawer_2", 418.5, "pharm-wu", "stock take") == pytest.approx(420.0)
     box = f.container("drawer_2")
     assert box.stock_g == pytest.approx(418.5) and box.lot == lot  # the herbs counted are those it held
-    moves = f._db.execute("SELECT kind, grams, stock_after, lot, operator, time, reason FROM stock_moves"
-                          " ORDER BY id").fetchall()
-    assert [tuple(m) for m in moves] == [("dispense", 500.0, 0.0, lot, "", 99.0, ""),
-                                         ("count", 420.0, 420.0, lot, "pharm-wu", 99.0, "raked level"),
-                                         ("count", -1.5, 418.5, lot, "pharm-wu", 99.0, "stock take")]
+    card = [(m["kind"], m["change_g"], m["stock_after"], m["lot"], m["operator"], m["time"], m["reason"])
+            for m in f.stock_card("drawer_2")]
+    assert card == [("dispense", -500.0, 0.0, lot, "", 99.0, ""),
+                    ("count", 420.0, 420.0, lot, "pharm-wu", 99.0, "raked level"),
+                    ("count", pytest.approx(-1.5), 418.5, lot, "pharm-wu", 99.0, "stock take")]
     assert f.refills("drawer_2") == []
     f.close()
 
@@ -251,3 +251,21 @@ def test_count_refusals_leave_the_book(formulary, grams, operator, reason, code,
     with pytest.raises(FormularyError, match=message):
         formulary.count("drawer_2", grams, operator, reason, medicine_code=code)
     assert formulary.stock("drawer_2") == 500.0
+
+
+def test_a_stock_card_lists_every_move_with_its_sign_and_the_stock_after():
+    f = Formulary(":memory:", clock=lambda: 5.0)
+    box = "shelf_1/slot_1"
+    f.decrement(box, 120.0, "RX-1/0/0/0")
+    f.refill(box, 100.0, "L-2", "op_wu", "2099-01-31")
+    f.refill(box, 400.0, "L-3", "op_wu", "2099-02-28", emptied=True)
+    f.count(box, 395.0, "op_wu", "spilt while refilling")
+    card = f.stock_card(box)
+    assert [(m["kind"], m["change_g"], m["stock_after"]) for m in card] == [
+        ("dispense", -120.0, 380.0), ("refill", 100.0, 480.0), ("discard", -480.0, 0.0), ("refill", 400.0, 400.0),
+        ("count", -5.0, 395.0)]
+    assert card[0]["dose_id"] == "RX-1/0/0/0" and card[3]["lot"] == "L-3" and card[4]["reason"] == "spilt while refilling"
+    assert f.stock_card(box, last=2) == card[-2:]
+    assert f.stock_card("shelf_1/slot_2") == []
+    with pytest.raises(KeyError):
+        f.stock_card("shelf_9/slot_9")
