@@ -66,7 +66,8 @@ def _bowl_text(bowl: dict, what: str) -> str:
     if bowl["exchanged"] is not None:
         return f"its {what} taken off cell {cell!r} by {bowl['operator_id']} at {_when(bowl['exchanged'])}"
     if bowl["ready"] is not None:
-        return f"its {what} wait to be taken off cell {cell!r} since {_when(bowl['ready'])}"
+        verb = "wait" if what == "packets" else "waits"
+        return f"its {what} {verb} to be taken off cell {cell!r} since {_when(bowl['ready'])}"
     return f"its {what} on cell {cell!r}, being filled"
 
 

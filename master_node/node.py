@@ -1,10 +1,11 @@
 """Master node: prescriptions from /prescriptions become device goals; every dose is recorded.
 
 Topics: /prescriptions (in), /prescription_status (latched), /dose_records, /inventory
-(latched), /bowl_exchanges (latched), /diagnostics (status "master", WARN while authentication is off); services
-~/get_inventory, ~/refill, ~/count_stock, ~/exchange_bowl, ~/cancel_prescription, ~/trace_lot,
-~/get_prescription, ~/get_stock_card, ~/get_claw_calibration, ~/set_claw_calibration; action clients
-/<shelf>/dispense_from_gallipot and /claw_cell/fill_packet_with_herb.
+(latched), /bowl_exchanges (latched), /diagnostics (status "master", WARN while authentication
+is off); services ~/get_inventory, ~/refill, ~/count_stock, ~/exchange_bowl,
+~/cancel_prescription, ~/trace_lot, ~/get_prescription, ~/get_stock_card,
+~/get_claw_calibration, ~/set_claw_calibration; action clients /<shelf>/dispense_from_gallipot
+and /claw_cell/fill_packet_with_herb.
 The order book itself is master_node.dispatcher (ROS-free); this node only adapts messages.
 """
 import json

@@ -1,6 +1,7 @@
 """Operator requests to a master with authentication on, the master in its own process: refills,
-stock counts, bowl exchanges, cancellations and claw calibrations must be signed by a trusted key, and each signed request is single-use by
-its request_id. Every request that passes authentication is kept in the ledger."""
+stock counts, bowl exchanges, cancellations and claw calibrations must be signed by a trusted
+key, and each signed request is single-use by its request_id. Every request that passes
+authentication is kept in the ledger."""
 import json
 import shutil
 import subprocess

@@ -264,7 +264,8 @@ def test_a_stock_card_lists_every_move_with_its_sign_and_the_stock_after():
     assert [(m["kind"], m["change_g"], m["stock_after"]) for m in card] == [
         ("dispense", -120.0, 380.0), ("refill", 100.0, 480.0), ("discard", -480.0, 0.0), ("refill", 400.0, 400.0),
         ("count", -5.0, 395.0)]
-    assert card[0]["dose_id"] == "RX-1/0/0/0" and card[3]["lot"] == "L-3" and card[4]["reason"] == "spilt while refilling"
+    assert card[0]["dose_id"] == "RX-1/0/0/0" and card[3]["lot"] == "L-3"
+    assert card[4]["reason"] == "spilt while refilling"
     assert f.stock_card(box, last=2) == card[-2:]
     assert f.stock_card("shelf_1/slot_2") == []
     with pytest.raises(KeyError):

@@ -25,7 +25,8 @@ def test_an_account_tells_each_dose_and_where_the_bowl_went(stores):
     assert [(i["medicine"], i["amount"]) for i in failed.received["items"]] == [
         (i["medicine"], i["amount"]) for i in GRANULES["items"]]
     assert re.fullmatch(r"RX-G1 \(patient P-7\): failed; 3 of 3 doses recorded, 3\.78 g weighed, 2 failed; "
-                        r"[^;]+: guide stalled twice; [^;]+: guide stalled twice; its bowl wait to be taken off cell 'powder' since "
+                        r"[^;]+: guide stalled twice; [^;]+: guide stalled twice; "
+                        r"its bowl waits to be taken off cell 'powder' since "
                         r"\d{4}-\d\d-\d\d \d\d:\d\d", failed.summary()), failed.summary()
     d.exchange_bowl("powder", "RX-G1", "tech-7")
     assert re.search(r"its bowl taken off cell 'powder' by tech-7 at \d{4}-\d\d-\d\d \d\d:\d\d$",
