@@ -585,7 +585,9 @@ class MasterNode(Node):
             stamp=to_time_msg(m["time"]), kind=m["kind"], change_g=float(m["change_g"]),
             stock_g=float(m["stock_after"]), lot=m["lot"], expires=m["expires"], operator_id=m["operator"],
             dose_id=m["dose_id"] or "", reason=m["reason"]) for m in moves]
-        shown = f"the latest {len(moves)} moves" if request.last else f"{len(moves)} moves"
+        shown = f"{len(moves)} move{'' if len(moves) == 1 else 's'}"
+        if request.last and len(moves) == request.last:
+            shown = f"the latest {shown}"
         response.success = True
         response.message = (f"{container} ({box.medicine_code} {self.formulary.medicine(box.medicine_code).label}): "
                             f"{shown}; {box.stock_g:.1f} g on the book")
