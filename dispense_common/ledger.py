@@ -492,15 +492,17 @@ class Ledger:
         args = (prescription_id,) if prescription_id is not None else ()
         return [_record_from_row(r) for r in self._db.execute(query, args)]
 
-    def records_with_lot(self, lot: str, separator: str) -> list[tuple[DoseRecord, str]]:
+    def records_with_lot(self, lot: str, separator: str) -> list[tuple[DoseRecord, str, float]]:
         """The records of every dose that weighed anything from a container while it held `lot`
         (a record's lot names each lot its container held, `separator` between them), in the
-        order recorded, each with its prescription's patient ("" where it named none)."""
+        order recorded, each with its prescription's patient ("" where it named none) and when
+        the ledger stored it (by its own clock; the record's times are its device's)."""
         rows = self._db.execute(
-            "SELECT r.*, coalesce(json_extract(p.received, '$.patient'), '') AS patient FROM dose_records r"
-            " JOIN prescriptions p ON p.id = r.prescription_id WHERE r.measured_g > 0 AND instr(r.lot, ?) > 0"
-            " ORDER BY r.rowid", (lot,))
-        return [(_record_from_row(r), str(r["patient"])) for r in rows if lot in r["lot"].split(separator)]
+            "SELECT r.*, coalesce(json_extract(p.received, '$.patient'), '') AS patient, d.updated AS recorded"
+            " FROM dose_records r JOIN prescriptions p ON p.id = r.prescription_id JOIN doses d USING (dose_id)"
+            " WHERE r.measured_g > 0 AND instr(r.lot, ?) > 0 ORDER BY r.rowid", (lot,))
+        return [(_record_from_row(r), str(r["patient"]), r["recorded"]) for r in rows
+                if lot in r["lot"].split(separator)]
 
     # --- internals -----------------------------------------------------------------------
 

@@ -423,11 +423,11 @@ def cmd_trace_lot(args) -> int:
         response = session.call(TraceLot, "/master/trace_lot", TraceLot.Request(lot=args.lot))
     if not response.success:
         raise CliError(response.message)
-    rows = [[time.strftime("%Y-%m-%d %H:%M", time.localtime(r.end.sec)), r.prescription_id, patient or "-",
+    rows = [[time.strftime("%Y-%m-%d %H:%M", time.localtime(t.sec)), r.prescription_id, patient or "-",
              r.medicine, r.container, r.lot, f"{r.measured_g:.2f}", outcome_name(r.outcome)]
-            for r, patient in zip(response.records, response.patients)]
+            for r, patient, t in zip(response.records, response.patients, response.recorded)]
     if rows:
-        print("\n".join(table(["weighed", "prescription", "patient", "medicine", "container", "lots held", "grams",
+        print("\n".join(table(["recorded", "prescription", "patient", "medicine", "container", "lots held", "grams",
                               "outcome"], rows)))
     print(response.message)
     return EXIT_OK

@@ -663,8 +663,9 @@ class Dispatcher:
             raise FormularyError(f"{container} is being dispensed from (dose {busy[0]}); {what} it once that "
                                  "dose is done")
 
-    def trace_lot(self, lot: str) -> list[tuple[DoseRecord, str]]:
-        """Every dose weighed from `lot`, with its patient (Ledger.records_with_lot)."""
+    def trace_lot(self, lot: str) -> list[tuple[DoseRecord, str, float]]:
+        """Every dose weighed from `lot`, with its patient and when it was recorded
+        (Ledger.records_with_lot)."""
         with self._lock:
             return self.ledger.records_with_lot(lot, LOT_SEPARATOR)
 

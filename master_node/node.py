@@ -551,10 +551,11 @@ class MasterNode(Node):
             response.success, response.message = False, "name the lot to trace"
             return response
         found = self.dispatcher.trace_lot(lot)
-        response.records = [record_msg(rec) for rec, _ in found]
-        response.patients = [patient for _, patient in found]
+        response.records = [record_msg(rec) for rec, _, _ in found]
+        response.patients = [patient for _, patient, _ in found]
+        response.recorded = [to_time_msg(t) for _, _, t in found]
         response.success = True
-        response.message = lot_summary(lot, [rec for rec, _ in found], response.patients)
+        response.message = lot_summary(lot, [rec for rec, _, _ in found], response.patients)
         return response
 
     def _get_prescription(self, request, response):

@@ -12,6 +12,7 @@ Prints "ready" once it is up.
 import sys
 
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -90,8 +91,8 @@ class FakeMaster(Node):
                        lot="L-100", measured_g=3.02, outcome=DoseRecord.OUTCOME_OK),
             DoseRecord(dose_id="RX-8/0/0/0", prescription_id="RX-8", medicine="Astragalus", container="shelf_1/slot_1",
                        lot="L-99, L-100", measured_g=2.5, outcome=DoseRecord.OUTCOME_FAILED)]
-        response.records[0].end.sec = 1798000000
         response.patients = ["Patient/7", ""]
+        response.recorded = [Time(sec=1798000000), Time(sec=1798000600)]
         response.success, response.message = True, "lot L-100: 2 dose(s), 5.5 g, in 2 prescription(s) for 1 named patient(s)"
         return response
 

@@ -103,7 +103,7 @@ def test_trace_lot_lists_each_dose_with_its_prescription_and_patient(master):
     result = dispense(master, "trace-lot", "L-100")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
-    assert lines[0].split() == ["weighed", "prescription", "patient", "medicine", "container", "lots", "held", "grams",
+    assert lines[0].split() == ["recorded", "prescription", "patient", "medicine", "container", "lots", "held", "grams",
                                 "outcome"]
     assert "RX-7" in lines[2] and "Patient/7" in lines[2] and "3.02" in lines[2] and lines[2].rstrip().endswith("OK")
     assert "RX-8" in lines[3] and " - " in lines[3] and "L-99, L-100" in lines[3] and lines[3].rstrip().endswith("FAILED")

@@ -740,13 +740,15 @@ def test_a_lot_is_traced_to_every_prescription_and_patient_it_went_into(stores):
     d.submit(dict(one_item, id="RX-ALONE"))
     answer_all(cell, d)
     found = d.trace_lot("LOT-R")
-    assert [(r.prescription_id, r.lot, patient) for r, patient in found] == [
+    assert [(r.prescription_id, r.lot, patient) for r, patient, _ in found] == [
         ("RX-MIXED", "INITIAL-FILL, LOT-R", "Patient/2"), ("RX-ALONE", "LOT-R", "")]
-    assert all(r.measured_g > 0 for r, _ in found)
-    assert d.trace_lot("LOT") == [] and [r.prescription_id for r, _ in d.trace_lot("INITIAL-FILL")] == [
+    assert all(r.measured_g > 0 for r, _, _ in found)
+    stored = {d["dose_id"]: d["updated"] for pid in ("RX-MIXED", "RX-ALONE") for d in ledger.doses(pid)}
+    assert [t for r, _, t in found] == [stored[r.dose_id] for r, _, _ in found]  # the ledger's clock
+    assert d.trace_lot("LOT") == [] and [r.prescription_id for r, _, _ in d.trace_lot("INITIAL-FILL")] == [
         "RX-BEFORE", "RX-MIXED"]
-    records = [r for r, _ in found]
-    assert lot_summary("LOT-R", records, [p for _, p in found]) == (
+    records = [r for r, _, _ in found]
+    assert lot_summary("LOT-R", records, [p for _, p, _ in found]) == (
         f"lot LOT-R: 2 dose(s), {sum(r.measured_g for r in records):.1f} g, in 2 prescription(s) for 1 named patient(s)")
     assert lot_summary("LOT", [], []) == "lot LOT: no dose was weighed from it"
     msg = record_msg(records[0])
