@@ -1,6 +1,7 @@
 """One bowl per prescription, over DDS: a powder cell's next granule prescription waits until an
 operator confirms, with `dispense exchange-bowl`, that the last one's bowl was taken off the lift;
-the lift then shows a clean bowl, and `dispense show` tells, from the master's ledger, who took it."""
+the lift then shows a clean bowl, and `dispense show` tells, from the master's ledger, who took it
+(and `dispense trace-lot` finds the dose by its lot)."""
 import os
 import re
 import subprocess
@@ -55,6 +56,11 @@ def test_the_next_prescription_waits_for_the_bowl_to_be_taken_away(tmp_path):
         assert abs(time.time() - time.mktime(recorded)) < 600, table
         assert summary.startswith(f"RX-BOWL-1: done; 1 of 1 doses recorded, {record.measured_g:.2f} g weighed; "
                                   "its bowl taken off cell 'powder' by tech-7 at "), summary
+        traced = dispense("trace-lot", record.lot)  # the example cell's first fill
+        assert traced.returncode == 0, traced.stderr
+        [row] = [line for line in traced.stdout.splitlines() if FIRST["id"] in line]
+        recorded = time.strptime(" ".join(row.split()[:2]), "%Y-%m-%d %H:%M")
+        assert abs(time.time() - time.mktime(recorded)) < 600, traced.stdout
         unknown = dispense("show", "RX-NEVER")
         assert unknown.returncode == 1 and "the ledger holds no prescription 'RX-NEVER'" in unknown.stderr
 
