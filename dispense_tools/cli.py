@@ -441,6 +441,7 @@ def cmd_show(args) -> int:
                                 GetPrescription.Request(prescription_id=args.prescription_id))
     if not response.success:
         raise CliError(response.message)
+    print(_as_prescribed(json.loads(response.received_json or "{}")))
     rows = [[r.dose_id, r.medicine, r.container, r.lot or "-", f"{r.target_g:.2f}",
              f"{r.measured_g:.2f}", outcome_name(r.outcome), time.strftime("%Y-%m-%d %H:%M", time.localtime(t.sec)),
              r.error_text] for r, t in zip(response.records, response.recorded)]
@@ -449,6 +450,21 @@ def cmd_show(args) -> int:
                                "recorded", "note"], rows)))
     print(response.message)
     return EXIT_OK
+
+
+def _as_prescribed(received) -> str:
+    """'as prescribed by Dr Lin: Yi Guan Jian, granules, 3 doses: Chinese Angelica 0.6 g, ...', from
+    the prescription as the master received it (a rejected one may lack any of it)."""
+    if not isinstance(received, dict):
+        return "as prescribed: (not a prescription the master could read)"
+    items = received.get("items") if isinstance(received.get("items"), list) else []
+    doses = received.get("doses") or 1
+    what = ", ".join(str(x) for x in (received.get("formula"), received.get("kind"),
+                                      f"{doses} dose{'' if doses == 1 else 's'}") if x)
+    written = ", ".join(f"{i.get('medicine', '?')} {i.get('amount', '?')} {i.get('unit', '')}".rstrip()
+                        for i in items if isinstance(i, dict))
+    by = f" by {received['prescriber']}" if received.get("prescriber") else ""
+    return f"as prescribed{by}: {what}: {written or 'no items'}"
 
 
 def cmd_stock_card(args) -> int:

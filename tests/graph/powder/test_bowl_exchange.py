@@ -48,7 +48,8 @@ def test_the_next_prescription_waits_for_the_bowl_to_be_taken_away(tmp_path):
         [record] = cell.records_of(FIRST["id"])
         shown = dispense("show", FIRST["id"])
         assert shown.returncode == 0, shown.stderr
-        table, summary = shown.stdout.splitlines()[2], shown.stdout.splitlines()[-1]
+        prescribed, _, _, table, summary = shown.stdout.splitlines()
+        assert prescribed == "as prescribed by Dr Lin: granules, 1 dose: Chinese Angelica 0.8 g", prescribed
         assert table.split()[:2] == [record.dose_id, record.medicine.split()[0]], shown.stdout
         assert f"{record.measured_g:.2f}" in table and "OK" in table.split()
         # When the ledger stored it, by the master's clock, not the devices' simulated one.
