@@ -14,6 +14,8 @@ import pathlib
 import time
 from typing import Callable
 
+from dispense_common.times import minute
+
 ACCURACY_FRACTION = 0.001  # USP <41>: within 0.10 % of the test weight
 MIN_CAPACITY_FRACTION = 0.05  # USP <41>: a test weight of at least 5 % of the capacity
 
@@ -49,7 +51,7 @@ def due(last: ScaleCheck | None, interval_h: float, now: float) -> str:
         return f"no scale check on record, and one is due every {interval_h:g} h"
     if now - last.time <= interval_h * 3600.0:
         return ""
-    return (f"the last scale check passed on {time.strftime('%Y-%m-%d %H:%M', time.localtime(last.time))}, "
+    return (f"the last scale check passed on {minute(last.time)}, "
             f"over {interval_h:g} h ago, and one is due every {interval_h:g} h")
 
 

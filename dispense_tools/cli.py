@@ -32,6 +32,7 @@ import time
 import uuid
 from pathlib import Path
 
+from dispense_common.times import minute
 from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, outcome_name,
                                      state_name, table)
 
@@ -372,7 +373,12 @@ def _operator_request(srv_type, service: str, kind: str, args, **fields):
                                              kind=kind)
         except ValueError as exc:
             raise CliError(str(exc)) from None
-    with Session(args.timeout) as session:
+    return _ask(srv_type, service, request, args.timeout)
+
+
+def _ask(srv_type, service: str, request, timeout_s: float):
+    """Send `request` to `service`; its answer, or CliError with the message of a refusal."""
+    with Session(timeout_s) as session:
         response = session.call(srv_type, service, request)
     if not response.success:
         raise CliError(response.message)
@@ -419,11 +425,8 @@ def cmd_cancel(args) -> int:
 def cmd_trace_lot(args) -> int:
     from dispense_msgs.srv import TraceLot
 
-    with Session(args.timeout) as session:
-        response = session.call(TraceLot, "/master/trace_lot", TraceLot.Request(lot=args.lot))
-    if not response.success:
-        raise CliError(response.message)
-    rows = [[time.strftime("%Y-%m-%d %H:%M", time.localtime(t.sec)), r.prescription_id, patient or "-",
+    response = _ask(TraceLot, "/master/trace_lot", TraceLot.Request(lot=args.lot), args.timeout)
+    rows = [[minute(t.sec), r.prescription_id, patient or "-",
              r.medicine, r.container, r.lot, f"{r.measured_g:.2f}", outcome_name(r.outcome)]
             for r, patient, t in zip(response.records, response.patients, response.recorded)]
     if rows:
@@ -436,14 +439,11 @@ def cmd_trace_lot(args) -> int:
 def cmd_show(args) -> int:
     from dispense_msgs.srv import GetPrescription
 
-    with Session(args.timeout) as session:
-        response = session.call(GetPrescription, "/master/get_prescription",
-                                GetPrescription.Request(prescription_id=args.prescription_id))
-    if not response.success:
-        raise CliError(response.message)
+    response = _ask(GetPrescription, "/master/get_prescription",
+                    GetPrescription.Request(prescription_id=args.prescription_id), args.timeout)
     print(_as_prescribed(json.loads(response.received_json or "{}")))
     rows = [[r.dose_id, r.medicine, r.container, r.lot or "-", f"{r.target_g:.2f}",
-             f"{r.measured_g:.2f}", outcome_name(r.outcome), time.strftime("%Y-%m-%d %H:%M", time.localtime(t.sec)),
+             f"{r.measured_g:.2f}", outcome_name(r.outcome), minute(t.sec),
              r.error_text] for r, t in zip(response.records, response.recorded)]
     if rows:
         print("\n".join(table(["dose", "medicine", "container", "lot", "target g", "weighed g", "outcome",
@@ -470,12 +470,9 @@ def _as_prescribed(received) -> str:
 def cmd_stock_card(args) -> int:
     from dispense_msgs.srv import GetStockCard
 
-    with Session(args.timeout) as session:
-        response = session.call(GetStockCard, "/master/get_stock_card",
-                                GetStockCard.Request(container=args.container, last=args.last))
-    if not response.success:
-        raise CliError(response.message)
-    rows = [[time.strftime("%Y-%m-%d %H:%M", time.localtime(m.stamp.sec)), m.kind,
+    response = _ask(GetStockCard, "/master/get_stock_card",
+                    GetStockCard.Request(container=args.container, last=args.last), args.timeout)
+    rows = [[minute(m.stamp.sec), m.kind,
              f"{m.change_g:+.2f}" if m.kind != "reassign" else "set", f"{m.stock_g:.2f}", m.lot, m.operator_id or "-",
              m.dose_id or m.reason] for m in response.moves]
     if rows:

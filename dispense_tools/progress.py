@@ -25,6 +25,7 @@ OUTCOME_NAMES = ("OK", "OUT OF TOLERANCE", "FAILED", "CANCELLED")
 def outcome_name(outcome: int) -> str:
     return OUTCOME_NAMES[outcome] if 0 <= outcome < len(OUTCOME_NAMES) else str(outcome)
 
+
 NAME_WIDTH = 14
 STATE_WIDTH = 18  # a prescription's state or a device's phase, so that the bars line up
 BAR_WIDTH = 24

@@ -14,6 +14,7 @@ from typing import Callable
 from dispense_common import errors, scale_check
 from dispense_common.errors import DeviceError
 from dispense_common.signing import AuthError, Verifier
+from dispense_common.times import minute
 from dispense_msgs.srv import CheckScale
 
 # How often, wall seconds, a device asks whether its scheduled check has fallen due: a minute
@@ -67,9 +68,9 @@ class ScaleChecks:
         if self.last is None:
             last, due = "none on record", "now" if interval_h > 0 else "no schedule"
         else:
-            last = _when(self.last.time) + " " + self.last.text()
+            last = minute(self.last.time) + " " + self.last.text()
             due = ("no schedule" if interval_h <= 0 else "now, after the failed check" if not self.last.passed
-                   else _when(self.last.time + interval_h * 3600.0))
+                   else minute(self.last.time + interval_h * 3600.0))
         return {"last scale check": last, "next scale check due": due}
 
     def _check(self, request, response):
@@ -117,6 +118,3 @@ class ScaleChecks:
                 "... --adjust) or have it serviced; it serves again once a check passes"))
         return text
 
-
-def _when(t: float) -> str:
-    return time.strftime("%Y-%m-%d %H:%M", time.localtime(t))

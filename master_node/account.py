@@ -5,11 +5,11 @@ the latched topics keep only the latest. ROS-free: the master node adapts it to 
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 from dispense_common.ledger import OUTCOME_CANCELLED, OUTCOME_FAILED, OUTCOME_OUT_OF_TOLERANCE, DoseRecord, Ledger
+from dispense_common.times import minute
 
 
 @dataclass
@@ -64,12 +64,9 @@ def account(ledger: Ledger, prescription_id: str, receptacle: Callable[[str], st
 def _bowl_text(bowl: dict, what: str) -> str:
     cell = bowl["cell"]
     if bowl["exchanged"] is not None:
-        return f"its {what} taken off cell {cell!r} by {bowl['operator_id']} at {_when(bowl['exchanged'])}"
+        return f"its {what} taken off cell {cell!r} by {bowl['operator_id']} at {minute(bowl['exchanged'])}"
     if bowl["ready"] is not None:
         verb = "wait" if what == "packets" else "waits"
-        return f"its {what} {verb} to be taken off cell {cell!r} since {_when(bowl['ready'])}"
+        return f"its {what} {verb} to be taken off cell {cell!r} since {minute(bowl['ready'])}"
     return f"its {what} on cell {cell!r}, being filled"
 
-
-def _when(t: float) -> str:
-    return time.strftime("%Y-%m-%d %H:%M", time.localtime(t))

@@ -672,8 +672,11 @@ class Dispatcher:
     def account(self, prescription_id: str) -> Account | None:
         """The ledger's account of a prescription (master_node.account), None if never received."""
         with self._lock:
-            return account(self.ledger, prescription_id,
-                           lambda cell: RECEPTACLE.get(self._cell_kind.get(cell), "bowl"))
+            return account(self.ledger, prescription_id, self._receptacle)
+
+    def _receptacle(self, cell: str) -> str:
+        """What `cell` fills: "bowl" (a powder cell's) or "packets" (a herb cell's)."""
+        return RECEPTACLE.get(self._cell_kind.get(cell), "bowl")
 
     def queue_busy(self, queue: str) -> bool:
         with self._lock:
@@ -784,7 +787,7 @@ class Dispatcher:
         in its place (a herb cell: its packets off the turntable, empty ones in their place): the
         cell's next prescription may begin. Raises ValueError, naming the prescription whose bowl
         (packets) waits, when that is not the one the cell waits to have taken."""
-        what = RECEPTACLE.get(self._cell_kind.get(cell), "bowl")
+        what = self._receptacle(cell)
         s = "" if what == "packets" else "s"  # "the bowl holds", "the packets hold"
         if not operator_id.strip():
             raise ValueError(f"name the operator who took the {what} away (operator_id)")
@@ -835,7 +838,7 @@ class Dispatcher:
         said after what its acceptance said (its warnings, or why it moved), which stays."""
         if self._told.get(pid) == ("queued", first, place):
             return  # no ledger reads on every pump
-        what = RECEPTACLE.get(self._cell_kind.get(cell), "bowl")
+        what = self._receptacle(cell)
         more = f" and {place - 1} more" if place > 1 else ""
         queued = (f"queued on cell {cell!r} behind {first}{more}: its {what} "
                   f"{'take' if what == 'packets' else 'takes'} one prescription at a time")

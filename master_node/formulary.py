@@ -28,6 +28,7 @@ from typing import Callable
 import yaml
 
 from dispense_common.ledger import open_database, transaction
+from dispense_common.times import minute
 
 DATA_DIR = pathlib.Path(__file__).resolve().parent / "data"
 HERB_QUEUE = "claw_cell"  # the herb cell's claw, as its namespace and the master's queue name
@@ -426,10 +427,9 @@ class Formulary:
         reassignment, whose `stock_after` is what the cell file set). KeyError for a container
         the formulary never had."""
         self.container(container_id)
-        rows = self._db.execute(
+        rows = self._db.execute(  # SQLite's LIMIT -1: no limit
             "SELECT * FROM (SELECT id, kind, grams, stock_after, lot, expires, operator, dose_id, reason, time"
-            " FROM stock_moves WHERE container = ? ORDER BY id DESC" + (" LIMIT ?" if last else "") + ")"
-            " ORDER BY id", (container_id, last) if last else (container_id,))
+            " FROM stock_moves WHERE container = ? ORDER BY id DESC LIMIT ?) ORDER BY id", (container_id, last or -1))
         return [dict(r, change_g=_MOVE_SIGN[r["kind"]] * r["grams"]) for r in rows]
 
     def today(self) -> datetime.date:
@@ -514,7 +514,7 @@ class Formulary:
                 self._insert(box)
             elif row["retired"] is not None:
                 problems.append(f"{cid}: {source} has it ({_describe(box)}); the database has it "
-                                f"retired since {_when(row['retired'])}")
+                                f"retired since {minute(row['retired'])}")
             elif differences := _differences(box, _container_from_row(row)):
                 problems.append(f"{cid}: " + "; ".join(
                     f"{field} {theirs!r} in {source}, {ours!r} in the database"
@@ -550,7 +550,7 @@ class Formulary:
         source, box = self._layout.get(container_id, (None, None))
         if box is None:
             if row["retired"] is not None:
-                raise FormularyError(f"{container_id} was retired on {_when(row['retired'])} already")
+                raise FormularyError(f"{container_id} was retired on {minute(row['retired'])} already")
             self._db.execute("UPDATE containers SET retired = ? WHERE id = ?", (self._clock(), container_id))
             self._move(was, "retire", was.stock_g, 0.0, operator, None)
             change = f"{container_id} retired ({_describe(was)}, {was.stock_g:g} g of lot {was.lot})"
@@ -691,8 +691,6 @@ def _describe(box: Container) -> str:
     return f"{box.medicine_code}, tag {box.tag}"
 
 
-def _when(timestamp: float) -> str:
-    return time.strftime("%Y-%m-%d %H:%M", time.localtime(timestamp))
 
 
 def _hsv_json(box: Container) -> str | None:

@@ -142,8 +142,8 @@ class ShelfWeigherNode(DeviceNode):
         if turned:
             self.raise_fault("spoon", DEVICE_FAULT,
                              f"shelf {shelf}: the spoon reads {sample.grams - self._spoon.zero_g:+.2f} g "
-                             "between doses (powder left in it, a test weight on it, or load-cell drift): empty it by hand "
-                             "and check the load cell; the shelf serves again once the spoon reads empty")
+                             "between doses (powder left in it, a test weight on it, or load-cell drift): empty it "
+                             "by hand and check the load cell; the shelf serves again once the spoon reads empty")
         elif turned is False:
             self.clear_fault("spoon", f"shelf {shelf}: the spoon reads empty again")
 

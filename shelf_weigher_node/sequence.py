@@ -242,8 +242,9 @@ class _Steps:
         grams = self.driver.status().grams - (self.seq.spoon.zero_g if self.seq.spoon is not None else 0.0)
         if abs(grams) > EMPTY_SPOON_BAND_G:
             raise SequenceError(DEVICE_FAULT, f"shelf {self.seq.shelf}: the spoon should be empty but the load "
-                                              f"cell reads {grams:+.2f} g off its zero (powder left by an earlier dose, a "
-                                              "scale check's test weight, or load-cell drift); empty the spoon and check the load cell")
+                                              f"cell reads {grams:+.2f} g off its zero (powder left by an earlier "
+                                              "dose, a scale check's test weight, or load-cell drift); empty the "
+                                              "spoon and check the load cell")
 
     def check_zero_after_pour(self) -> None:
         grams = self.driver.status().grams

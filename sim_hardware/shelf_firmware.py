@@ -67,7 +67,8 @@ class ShelfFirmware(FirmwareCore):
         self.commands.update({
             "ID": self._cmd_id, "STATUS": self._cmd_status, "HOME": self._cmd_home, "MOVE": self._cmd_move,
             "EXTEND": self._cmd_extend, "RETRACT": self._cmd_retract, "TARE": self._cmd_tare,
-            "WEIGH": self._cmd_weigh, "SPAN": self._cmd_span, "DOSE": self._cmd_dose, "POUR": self._cmd_pour, "RATE": self._cmd_rate, "TAG": self._cmd_tag,
+            "WEIGH": self._cmd_weigh, "SPAN": self._cmd_span, "DOSE": self._cmd_dose, "POUR": self._cmd_pour,
+            "RATE": self._cmd_rate, "TAG": self._cmd_tag,
         })
 
     # --- state --------------------------------------------------------------------------
