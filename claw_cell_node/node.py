@@ -19,6 +19,9 @@ publishes FAULT, so the master sends it nothing, until the pan weighs empty agai
 telemetry marks a reading stable only after a WEIGH, so where a shelf watches its resting spoon's
 telemetry, this node weighs the pan every `recheck_period_s` meanwhile. Service check_scale: the
 pan's load cell against a test weight between packets (dispense_tools.scale_service).
+
+Latched topic packets: what each packet on the turntable holds (claw_cell_node.turntable); empty
+packets once the master's /bowl_exchanges says the prescription's packets were taken off.
 """
 import json
 import pathlib
@@ -38,13 +41,14 @@ from claw_cell_node.driver import ClawDriver
 from claw_cell_node.models import ModelStore
 from claw_cell_node.packets import DEVICE_FAULT, PacketFiller, PacketRequest, vision_error
 from claw_cell_node.retrieval import Scan
+from claw_cell_node.turntable import Turntable
 from dispense_common import signing
 from dispense_common.errors import DeviceError
 from dispense_common.logs import log_at
 from dispense_msgs.action import FillPacketWithHerb
-from dispense_msgs.msg import ClawCalibration, WeightReading
+from dispense_msgs.msg import BowlExchange, ClawCalibration, PacketContents, Packets, WeightReading
 from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibration
-from dispense_tools.device_node import TELEMETRY, DeviceNode
+from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
 from dispense_tools.scale_service import ScaleChecks
 from dispense_tools.spin import spin_until_signal
 from master_node.formulary import DATA_DIR
@@ -57,6 +61,8 @@ PHASES = {Goal.PHASE_OPENING_DRAWER: "opening drawer", Goal.PHASE_CHECKING_TAG: 
           Goal.PHASE_CORRECTING: "correcting", Goal.PHASE_POURING: "pouring",
           Goal.PHASE_CLOSING_DRAWER: "closing drawer"}
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
 class ClawCellNode(DeviceNode):
     device_kind = "claw cell"
 
@@ -91,6 +97,10 @@ class ClawCellNode(DeviceNode):
         self._get_cal = self.create_client(GetClawCalibration, f"{master}/get_claw_calibration", callback_group=group)
         self._set_cal = self.create_client(SetClawCalibration, f"{master}/set_claw_calibration", callback_group=group)
         self._weight_pub = self.create_publisher(WeightReading, "weight", TELEMETRY)
+        self.turntable = Turntable()
+        self._turntable_lock = threading.Lock()  # the action's thread pours, the exchange's empties
+        self._packets_pub = self.create_publisher(Packets, "packets", LATCHED)
+        self.create_subscription(BowlExchange, "/bowl_exchanges", self._on_exchange, LATCHED)
         self._server = None
         self._busy = threading.Lock()
         self.calibrations = ModelStore(self._fetch_calibration, self._save_calibration,
@@ -232,9 +242,31 @@ class ClawCellNode(DeviceNode):
         if refused:
             return Result(error_code=Result.LOADCELL_FAULT, error_msg=refused)
         out = self.packets.fill(request, cancel, feedback)
+        if out.poured:
+            with self._turntable_lock:
+                if self.turntable.poured(goal.prescription_id, goal.packet_index, goal.dose_id, goal.herb,
+                                         out.measured_g):
+                    self._publish_packets()
         self._raise_stranded()
         return Result(error_code=out.error_code, error_msg=out.error_msg, measured_g=out.measured_g,
                       grasps=out.grasps, device_time_s=out.device_time_s, container_tag=out.container_tag)
+
+    def _on_exchange(self, msg):
+        with self._turntable_lock:
+            if self.turntable.exchanged(msg.prescription_id):
+                self.get_logger().info(f"packets of {msg.prescription_id} taken off by {msg.operator_id}: "
+                                       "empty packets")
+                self._publish_packets()
+
+    def _publish_packets(self):
+        t = self.turntable
+        msg = Packets(turntable_id=t.turntable_id, prescription_id=t.prescription_id, total_g=float(t.total_g),
+                      packets=[PacketContents(packet_index=p.index, dose_ids=list(p.dose_ids), herbs=list(p.herbs),
+                                              grams=[float(g) for g in p.grams], total_g=float(p.total_g))
+                               for _, p in sorted(t.packets.items())])
+        msg.stamp = self.get_clock().now().to_msg()
+        self._packets_pub.publish(msg)
+
 
 def drawer_prefix(namespace: str) -> str:
     """What the ids of this cell's drawers start with in the formulary (master_node.formulary):

@@ -34,6 +34,7 @@ DEFAULT_TOPICS = (
     "/dose_records",
     "/bowl_exchanges",
     "/**/lift/bowl",
+    "/**/claw_cell/packets",
     "/**/_action/feedback",
     "/**/_action/status",
     "/**/weight",

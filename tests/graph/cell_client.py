@@ -8,7 +8,7 @@ import time
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from dispense_msgs.msg import BowlContents, DoseRecord, PrescriptionStatus, SimTruth
+from dispense_msgs.msg import BowlContents, DoseRecord, Packets, PrescriptionStatus, SimTruth
 from dispense_tools.bowl_operator import BowlOperator
 from dispense_tools.demo import to_message
 from dispense_tools.launcher import ROOT, Launcher, cell_with_client, load_cell
@@ -31,12 +31,15 @@ class CellClient(Node):
         self.truth: dict[str, float] = {}
         self.bowl: BowlContents | None = None  # the latest of self.bowls
         self.bowls: list[BowlContents] = []
+        self.turntables: list[Packets] = []  # /claw_cell/packets as it came
         self.create_subscription(PrescriptionStatus, "/prescription_status", self._status, LATCHED)
         self.create_subscription(DoseRecord, "/dose_records", self._record, LATCHED)
         self.create_subscription(SimTruth, "/sim/ground_truth", self._truth,
                                  QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(BowlContents, "/lift/bowl", self._bowl, QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        latest = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(BowlContents, "/lift/bowl", self._bowl, latest)
+        self.create_subscription(Packets, "/claw_cell/packets", self._packets, latest)
         self.pub = self.create_publisher(Prescription, "/prescriptions",
                                          QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
 
@@ -60,6 +63,10 @@ class CellClient(Node):
             self.bowls.append(msg)
             self.bowl = msg
 
+    def _packets(self, msg):
+        with self.lock:
+            self.turntables.append(msg)
+
     def submit(self, order: dict) -> None:
         self.pub.publish(to_message(order))
 
@@ -81,6 +88,11 @@ class CellClient(Node):
         shows a clean one."""
         with self.lock:
             return next((b for b in reversed(self.bowls) if b.prescription_id == pid), None)
+
+    def packets_of(self, pid: str) -> Packets | None:
+        """What the claw cell last said the packets of `pid` held, as bowl_of for a bowl."""
+        with self.lock:
+            return next((t for t in reversed(self.turntables) if t.prescription_id == pid), None)
 
     def records_of(self, pid: str) -> list[DoseRecord]:
         with self.lock:

@@ -63,6 +63,21 @@ def test_example_cell_diagnostics_herbs_and_fhir(tmp_path):
             true_g = sum(g for (dose, dest), g in cell.truth.items() if dose == r.dose_id and dest.startswith("packet"))
             assert abs(true_g - r.target_g) <= r.tolerance_g, (r.dose_id, true_g, r.target_g)
             assert r.grasps >= 1 and r.error_code == 0
+        # /claw_cell/packets said what each packet held, as the records have it, until the
+        # client (a BowlOperator) took the packets off; then it showed empty ones.
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not (cell.turntables and not cell.turntables[-1].packets):
+            time.sleep(0.2)
+        held = cell.packets_of(HERBS["id"])
+        assert held is not None and sorted(p.packet_index for p in held.packets) == sorted(
+            {r.packet_index for r in records})
+        for p in held.packets:
+            mine = [r for r in records if r.packet_index == p.packet_index]
+            assert sorted(p.dose_ids) == [r.dose_id for r in mine]
+            assert sorted(zip(p.dose_ids, p.herbs, p.grams)) == [(r.dose_id, r.medicine, r.measured_g) for r in mine]
+            assert abs(p.total_g - sum(r.measured_g for r in mine)) < 1e-9
+        emptied = cell.turntables[-1]
+        assert not emptied.packets and not emptied.prescription_id and emptied.turntable_id != held.turntable_id
 
         deadline = time.monotonic() + 10
         while not DEVICES <= set(seen) and time.monotonic() < deadline:

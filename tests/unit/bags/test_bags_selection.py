@@ -12,7 +12,7 @@ def test_default_topic_set_covers_the_cell_and_leaves_out_clock():
                   "/sim/ground_truth", "/shelf_1/weight", "/shelf_10/spoon/weight", "/weight",
                   "/lift/axis", "/shelf_3/dispense_from_gallipot/_action/feedback",
                   "/claw/fill_packet_with_herb/_action/status", "/bowl_exchanges", "/lift/bowl",
-                  "/powder_2/lift/bowl"]:
+                  "/powder_2/lift/bowl", "/claw_cell/packets", "/herb_2/claw_cell/packets"]:
         assert select(topic), topic
     for topic in ["/clock", "/rosout", "/parameter_events", "/shelf_1/weight_raw",
                   "/shelf_3/dispense_from_gallipot/_action/feedback/extra", "/camera/image_raw"]:

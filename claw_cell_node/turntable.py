@@ -1,0 +1,60 @@
+"""The packets on the herb cell's turntable and what has been poured into each. Pure: no ROS.
+
+One set of packets per prescription, as one bowl per prescription on the powder cell's lift
+(lift_node.bowl). A packet's contents are the grams its pan weighed before the pour, the figures
+its dose records carry.
+"""
+import dataclasses
+
+
+@dataclasses.dataclass
+class Packet:
+    index: int
+    dose_ids: list = dataclasses.field(default_factory=list)
+    herbs: list = dataclasses.field(default_factory=list)
+    grams: list = dataclasses.field(default_factory=list)
+
+    @property
+    def total_g(self) -> float:
+        return sum(self.grams)
+
+
+class Turntable:
+    def __init__(self):
+        self._sets = 0
+        self.turntable_id = ""
+        self.prescription_id = ""
+        self.packets: dict[int, Packet] = {}
+        self._new_set()
+
+    def _new_set(self) -> None:
+        self._sets += 1
+        self.turntable_id, self.prescription_id, self.packets = f"turntable_{self._sets}", "", {}
+
+    @property
+    def total_g(self) -> float:
+        return sum(p.total_g for p in self.packets.values())
+
+    def poured(self, prescription_id: str, packet_index: int, dose_id: str, herb: str, grams: float) -> bool:
+        """A packet's pour has ended: False if it was counted already (a resent goal's answer)."""
+        if self.prescription_id not in ("", prescription_id):
+            # Another prescription's first pour, with no exchange heard: the last one's packets
+            # are off all the same, for the master sends none before (or, with exchanges not
+            # confirmed, takes the next prescription itself for word of it).
+            self._new_set()
+        if any(dose_id in p.dose_ids for p in self.packets.values()):
+            return False
+        self.prescription_id = prescription_id
+        packet = self.packets.setdefault(packet_index, Packet(packet_index))
+        packet.dose_ids.append(dose_id)
+        packet.herbs.append(herb)
+        packet.grams.append(grams)
+        return True
+
+    def exchanged(self, prescription_id: str) -> bool:
+        """An operator took `prescription_id`'s packets off and put empty ones on (the master's
+        word): False if the packets on the turntable are not that prescription's."""
+        if not prescription_id or self.prescription_id != prescription_id:
+            return False
+        self._new_set()
+        return True
