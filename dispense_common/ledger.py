@@ -255,6 +255,14 @@ class Ledger:
             self._db.execute("INSERT OR IGNORE INTO mixing_bowls (cell, prescription_id, began) VALUES (?, ?, ?)",
                              (cell, prescription_id, self._clock()))
 
+    def bowl_unused(self, prescription_id: str) -> bool:
+        """No dose of the prescription reached a device after all (each sent one was withdrawn):
+        the bowl is not its. False if it had none, or it is ready already."""
+        with transaction(self._db):
+            cur = self._db.execute("DELETE FROM mixing_bowls WHERE prescription_id = ? AND ready IS NULL",
+                                   (prescription_id,))
+        return cur.rowcount > 0
+
     def bowl_ready(self, prescription_id: str) -> str | None:
         """The prescription has ended: its bowl waits to be taken away. Returns the cell it is
         on, or None if no dose of the prescription went to a cell (no bowl holds any of it)."""

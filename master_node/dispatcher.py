@@ -251,10 +251,16 @@ class Dispatcher:
                 self._queues[goal.queue].remove(goal)
             withdrawn = [g for g in unsent if g.prescription_id == prescription_id and g in self._in_flight.values()]
             doomed = queued + withdrawn
-            for goal in doomed:
-                result = self.unsent_result(goal, order.cancelled)
-                if result.error_code == errors.DEVICE_FAULT:  # no device can have begun it
-                    result = dataclasses.replace(result, error_code=errors.CANCELLED, cancelled=True)
+            results = [self.unsent_result(goal, order.cancelled) for goal in doomed]
+            results = [dataclasses.replace(r, error_code=errors.CANCELLED, cancelled=True)
+                       if r.error_code == errors.DEVICE_FAULT else r for r in results]  # no device can have begun it
+            reached = {d["dose_id"] for d in self.ledger.doses(prescription_id) if d["state"] != "planned"}
+            reached -= {goal.dose_id for goal, r in zip(doomed, results) if r.cancelled}
+            if not reached and self.ledger.bowl_unused(prescription_id):
+                # Every dose sent is withdrawn before a device had it: its bowl (packets) holds
+                # nothing of it, and the next prescription may have them without an exchange.
+                self._bowls_begun.discard(prescription_id)
+            for goal, result in zip(doomed, results):
                 self._give_up(goal, result)
             begun = sum(g.prescription_id == prescription_id for g in self._in_flight.values())
             if not doomed:

@@ -697,6 +697,35 @@ def test_a_cancelled_prescription_withdraws_the_goals_no_device_has_received(sto
     assert (final.state, final.code) == (FAILED, "CANCELLED") and "1 of 3 doses dispensed" in final.reason
 
 
+def test_a_prescription_whose_every_sent_goal_was_withdrawn_takes_no_bowl(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    d.submit({**GRANULES, "id": "RX-G2", "doses": 1})  # waits for RX-G1's bowl to be taken off
+    sent = list(cell.sent)  # neither shelf's server is up yet
+    assert {g.prescription_id for g in sent} == {"RX-G1"}
+    cell.sent.clear()
+    d.cancel("RX-G1", "tech-7", "wrong patient", unsent=sent)
+    final = latest(cell.statuses)["RX-G1"]
+    assert (final.state, final.code) == (FAILED, "CANCELLED") and "bowl ready" not in final.reason
+    assert d.bowls_waiting() == {} and [b["prescription_id"] for b in ledger.bowls()] == ["RX-G2"]
+    assert {g.prescription_id for g in cell.sent} == {"RX-G2"}, "RX-G2 waited for an exchange of an unused bowl"
+
+
+def test_a_cancelled_prescription_with_a_dose_at_a_device_keeps_its_bowl(stores):
+    formulary, ledger = stores
+    cell = FakeCell()
+    d = cell.dispatcher(formulary, ledger)
+    d.submit({**GRANULES, "doses": 1})
+    waiting = next(g for g in cell.sent if g.queue == "shelf_2")
+    at_shelf_1 = next(g for g in cell.sent if g.queue == "shelf_1")
+    d.cancel("RX-G1", "tech-7", "wrong patient", unsent=[waiting])
+    d.on_result(at_shelf_1, DeviceResult(errors.STALL, "stalled", measured_g=0.0, device="/shelf_1"))
+    assert "bowl ready" in latest(cell.statuses)["RX-G1"].reason  # the shelf had it: its bowl may hold some
+    assert d.bowls_waiting() == {"powder": "RX-G1"}
+
+
 def test_a_restarted_master_ends_a_cancelled_prescription_as_cancelled(stores):
     formulary, ledger = stores
     cell = FakeCell()
