@@ -6,17 +6,12 @@ its dose records carry.
 """
 import dataclasses
 
+from dispense_common.contents import Contents
+
 
 @dataclasses.dataclass
-class Packet:
-    index: int
-    dose_ids: list = dataclasses.field(default_factory=list)
-    herbs: list = dataclasses.field(default_factory=list)
-    grams: list = dataclasses.field(default_factory=list)
-
-    @property
-    def total_g(self) -> float:
-        return sum(self.grams)
+class Packet(Contents):
+    index: int = 0
 
 
 class Turntable:
@@ -45,10 +40,7 @@ class Turntable:
         if any(dose_id in p.dose_ids for p in self.packets.values()):
             return False
         self.prescription_id = prescription_id
-        packet = self.packets.setdefault(packet_index, Packet(packet_index))
-        packet.dose_ids.append(dose_id)
-        packet.herbs.append(herb)
-        packet.grams.append(grams)
+        self.packets.setdefault(packet_index, Packet(index=packet_index)).add(dose_id, herb, grams)
         return True
 
     def exchanged(self, prescription_id: str) -> bool:

@@ -13,18 +13,13 @@ import time
 from collections import deque
 from typing import Callable
 
+from dispense_common.contents import Contents
+
 
 @dataclasses.dataclass
-class Bowl:
-    bowl_id: str
-    prescription_id: str
-    dose_ids: list = dataclasses.field(default_factory=list)
-    medicines: list = dataclasses.field(default_factory=list)
-    grams: list = dataclasses.field(default_factory=list)
-
-    @property
-    def total_g(self) -> float:
-        return sum(self.grams)
+class Bowl(Contents):
+    bowl_id: str = ""
+    prescription_id: str = ""
 
 
 class LiftSchedule:
@@ -86,7 +81,7 @@ class LiftSchedule:
 
     def _new_bowl(self) -> None:
         self._bowls += 1
-        self.bowl = Bowl(f"bowl_{self._bowls}", "")
+        self.bowl = Bowl(bowl_id=f"bowl_{self._bowls}")
 
     def arrived(self, shelf: int) -> None:
         """The lift is at the shelf that holds it: its hold runs from now, not from its turn, so
@@ -109,9 +104,7 @@ class LiftSchedule:
             if self._held_by != shelf:
                 return False
             if grams > 0 and self.bowl is not None:
-                self.bowl.dose_ids.append(dose_id)
-                self.bowl.medicines.append(medicine)
-                self.bowl.grams.append(grams)
+                self.bowl.add(dose_id, medicine, grams)
             self._held_by = None
             self._cv.notify_all()
             return True

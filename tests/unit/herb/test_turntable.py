@@ -10,7 +10,7 @@ def test_pours_add_up_per_packet_and_a_resent_answer_counts_once():
     assert t.poured("RX-1", 0, "RX-1/1/0/0", "Radix Glehniae", 9.3)
     assert not t.poured("RX-1", 0, "RX-1/1/0/0", "Radix Glehniae", 9.3)
     assert t.prescription_id == "RX-1"
-    assert t.packets[0].herbs == ["Barbary Wolfberry", "Radix Glehniae"]
+    assert t.packets[0].medicines == ["Barbary Wolfberry", "Radix Glehniae"]
     assert t.packets[0].dose_ids == ["RX-1/0/0/0", "RX-1/1/0/0"]
     assert abs(t.packets[0].total_g - 21.7) < 1e-9 and abs(t.total_g - 34.3) < 1e-9
 
@@ -31,4 +31,4 @@ def test_another_prescriptions_pour_without_an_exchange_heard_starts_fresh_packe
     t.poured("RX-1", 0, "RX-1/0/0/0", "Barbary Wolfberry", 12.4)
     assert t.poured("RX-2", 0, "RX-2/0/0/0", "Radix Glehniae", 9.3)
     assert t.turntable_id == "turntable_2" and t.prescription_id == "RX-2"
-    assert list(t.packets) == [0] and t.packets[0].herbs == ["Radix Glehniae"]
+    assert list(t.packets) == [0] and t.packets[0].medicines == ["Radix Glehniae"]
