@@ -4,7 +4,8 @@ into the mixing bowl and as raw herbs into five packets, with every dose recorde
 Both prescriptions are signed with a development key made for the demo (runs/dev_keys), and the
 master runs with authentication on and trusts only that key. The demo prints one line per dose
 (target, the device's own load cell, the simulation's ground truth, the error against truth
-and the simulated device seconds) and a summary, then stops the cell. Exit code 0 only when
+and the simulated device seconds), what the bowl and each packet hold, and a summary, then
+stops the cell. Exit code 0 only when
 every dose is within its tolerance against ground truth and the bag reads back.
 
     python -m dispense_tools.demo [--rate 30] [--seed 7] [--only granules|raw_herbs]
@@ -117,6 +118,19 @@ def dose_table(client: DemoClient) -> tuple[list[list], int]:
     return rows, bad
 
 
+def receptacle_rows(records: dict, truth: dict, kinds: dict) -> list[list]:
+    """What each bowl and packet holds: a granule prescription's doses all go into its bowl, a
+    raw-herb one's into packet by packet (kinds: prescription id -> granules | raw_herbs)."""
+    held: dict[tuple, list] = {}
+    for dose_id, r in records.items():
+        packet = None if kinds.get(r.prescription_id) == "granules" else r.packet_index
+        held.setdefault((r.prescription_id, packet), []).append((r, truth.get(dose_id)))
+    return [[pid, "bowl" if packet is None else f"packet {packet}", len(doses),
+             f"{sum(r.target_g for r, _ in doses):.2f}", f"{sum(r.measured_g for r, _ in doses):.2f}",
+             "-" if any(t is None for _, t in doses) else f"{sum(t for _, t in doses):.2f}"]
+            for (pid, packet), doses in sorted(held.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0))]
+
+
 def print_rows(header, rows):
     widths = [max([len(str(h))] + [len(str(r[i])) for r in rows]) for i, h in enumerate(header)]
     print("  ".join(str(h).ljust(w) for h, w in zip(header, widths)))
@@ -186,6 +200,9 @@ def main(argv=None) -> int:
     print()
     print_rows(["dose", "medicine", "target g", "measured g", "true g", "error g", "tol", "", "sim s", "error"], rows)
     sim_s = sum(float(r[8]) for r in rows)
+    print()
+    print_rows(["prescription", "holds", "doses", "target g", "measured g", "true g"],
+               receptacle_rows(client.records, client.truth, {o["id"]: kind for kind, o in orders.items()}))
     try:
         counts = BagReader(bag).message_counts
         in_bag = counts.get("/dose_records", 0)

@@ -1,0 +1,20 @@
+"""The demo's table of what the bowl and each packet hold, from the dose records and the truth."""
+from dispense_msgs.msg import DoseRecord
+from dispense_tools.demo import receptacle_rows
+
+
+def record(pid, item, packet, target, measured):
+    return DoseRecord(dose_id=f"{pid}/{item}/{packet}/0", prescription_id=pid, item_index=item, packet_index=packet,
+                      target_g=target, measured_g=measured)
+
+
+def test_granules_fill_one_bowl_and_raw_herbs_each_packet():
+    doses = [record("RX-G", 0, 0, 0.6, 0.61), record("RX-G", 1, 0, 0.8, 0.79), record("RX-G", 0, 1, 0.6, 0.60),
+             record("RX-H", 0, 2, 9.4, 9.9), record("RX-H", 1, 2, 12.5, 12.2), record("RX-H", 0, 10, 9.4, 9.0)]
+    records = {r.dose_id: r for r in doses}
+    truth = {r.dose_id: r.measured_g + 0.01 for r in doses}
+    del truth["RX-H/0/10/0"]  # its ground truth never came
+    rows = receptacle_rows(records, truth, {"RX-G": "granules", "RX-H": "raw_herbs"})
+    assert rows == [["RX-G", "bowl", 3, "2.00", "2.00", "2.03"],
+                    ["RX-H", "packet 2", 2, "21.90", "22.10", "22.12"],
+                    ["RX-H", "packet 10", 1, "9.40", "9.00", "-"]]
