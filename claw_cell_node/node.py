@@ -260,10 +260,11 @@ class ClawCellNode(DeviceNode):
 
     def _publish_packets(self):
         t = self.turntable
-        msg = Packets(turntable_id=t.turntable_id, prescription_id=t.prescription_id, total_g=float(t.total_g),
-                      packets=[PacketContents(packet_index=p.index, dose_ids=list(p.dose_ids), medicines=list(p.medicines),
-                                              grams=[float(g) for g in p.grams], total_g=float(p.total_g))
-                               for _, p in sorted(t.packets.items())])
+        packets = [PacketContents(packet_index=p.index, dose_ids=list(p.dose_ids), medicines=list(p.medicines),
+                                  grams=[float(g) for g in p.grams], total_g=float(p.total_g))
+                   for _, p in sorted(t.packets.items())]
+        msg = Packets(turntable_id=t.turntable_id, prescription_id=t.prescription_id, packets=packets,
+                      total_g=float(t.total_g))
         msg.stamp = self.get_clock().now().to_msg()
         self._packets_pub.publish(msg)
 

@@ -74,7 +74,8 @@ def test_example_cell_diagnostics_herbs_and_fhir(tmp_path):
         for p in held.packets:
             mine = [r for r in records if r.packet_index == p.packet_index]
             assert sorted(p.dose_ids) == [r.dose_id for r in mine]
-            assert sorted(zip(p.dose_ids, p.medicines, p.grams)) == [(r.dose_id, r.medicine, r.measured_g) for r in mine]
+            assert sorted(zip(p.dose_ids, p.medicines, p.grams)) == [
+                (r.dose_id, r.medicine, r.measured_g) for r in mine]
             assert abs(p.total_g - sum(r.measured_g for r in mine)) < 1e-9
         emptied = cell.turntables[-1]
         assert not emptied.packets and not emptied.prescription_id and emptied.turntable_id != held.turntable_id
