@@ -183,8 +183,10 @@ def test_a_cancellation_is_heard_only_when_signed_and_stops_the_prescription(mas
     done = call(master["cancel"], request)
     assert done.success and done.message == "RX-CANCEL cancelled by op_wu: sent twice: 1 dose(s) not dispensed"
     assert wait_until(lambda: told()[-1].state == PrescriptionStatus.FAILED, TIMEOUT_S), told()
-    # Its dose had been handed on to be sent, so its bowl is asked for all the same: the safe side.
+    # Its dose was withdrawn before any shelf had it, so its bowl holds nothing of it: no exchange.
     assert told()[-1].code == "CANCELLED"
-    assert told()[-1].reason.startswith("cancelled by op_wu: sent twice; 0 of 1 doses dispensed; bowl ready")
-    [record] = Ledger(str(master["tmp"] / "state" / "ledger.sqlite")).records("RX-CANCEL")
+    assert told()[-1].reason == "cancelled by op_wu: sent twice; 0 of 1 doses dispensed"
+    ledger = Ledger(str(master["tmp"] / "state" / "ledger.sqlite"))
+    assert ledger.bowls_waiting() == {} and ledger.bowls() == []
+    [record] = ledger.records("RX-CANCEL")
     assert record.error_text == "not dispensed: cancelled by op_wu: sent twice"
