@@ -100,6 +100,8 @@ class ClawCellNode(DeviceNode):
         self.turntable = Turntable()
         self._turntable_lock = threading.Lock()  # the action's thread pours, the exchange's empties
         self._packets_pub = self.create_publisher(Packets, "packets", LATCHED)
+        self._packets_file = self.contents_file(self.turntable.restore, "the packets")
+        self._publish_packets()  # packets kept from before a restart are still on the turntable
         self.create_subscription(BowlExchange, "/bowl_exchanges", self._on_exchange, LATCHED)
         self._server = None
         self._busy = threading.Lock()
@@ -259,7 +261,9 @@ class ClawCellNode(DeviceNode):
                 self._publish_packets()
 
     def _publish_packets(self):
+        """Keep the packets in the state file, then show them (the caller holds _turntable_lock)."""
         t = self.turntable
+        self.keep_contents(self._packets_file, t.state(), "the packets")
         packets = [PacketContents(packet_index=p.index, dose_ids=list(p.dose_ids), medicines=list(p.medicines),
                                   grams=[float(g) for g in p.grams], total_g=float(p.total_g))
                    for _, p in sorted(t.packets.items())]

@@ -43,6 +43,21 @@ class Turntable:
         self.packets.setdefault(packet_index, Packet(index=packet_index)).add(dose_id, herb, grams)
         return True
 
+    def state(self) -> dict:
+        """The packets for the claw cell's state file (restore)."""
+        return {"sets": self._sets, "turntable_id": self.turntable_id, "prescription_id": self.prescription_id,
+                "packets": [p.to_dict() for _, p in sorted(self.packets.items())]}
+
+    def restore(self, state: dict) -> None:
+        """The packets on the turntable as state() gave them before a restart; ValueError for
+        anything else."""
+        try:
+            sets, turntable_id, pid = int(state["sets"]), str(state["turntable_id"]), str(state["prescription_id"])
+            packets = {int(p["index"]): Packet.from_dict(p) for p in state["packets"]}
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a turntable's packets: {state!r}") from exc
+        self._sets, self.turntable_id, self.prescription_id, self.packets = sets, turntable_id, pid, packets
+
     def exchanged(self, prescription_id: str) -> bool:
         """An operator took `prescription_id`'s packets off and put empty ones on (the master's
         word): False if the packets on the turntable are not that prescription's."""

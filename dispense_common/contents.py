@@ -17,3 +17,19 @@ class Contents:
     @property
     def total_g(self) -> float:
         return sum(self.grams)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data):
+        """What to_dict() gave; ValueError for anything else."""
+        try:
+            made = cls(**data)
+        except TypeError as exc:
+            raise ValueError(f"not the contents of a {cls.__name__.lower()}: {data!r}") from exc
+        lists = (made.dose_ids, made.medicines, made.grams)
+        if not all(isinstance(v, list) for v in lists) or len({len(v) for v in lists}) != 1 \
+                or not all(isinstance(g, (int, float)) and not isinstance(g, bool) for g in made.grams):
+            raise ValueError(f"not the contents of a {cls.__name__.lower()}: {data!r}")
+        return made

@@ -18,6 +18,7 @@ import contextlib
 import pathlib
 import threading
 import time
+from typing import Callable
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import CancelResponse
@@ -29,6 +30,7 @@ from dispense_common import errors
 from dispense_common.device import make_backend
 from dispense_common.errors import DeviceError
 from dispense_common.journal import DoseJournal
+from dispense_common.state_file import StateFile
 from dispense_msgs.msg import DeviceStatus, Inventory
 from dispense_tools import diagnostics
 from dispense_tools.clock_thread import ClockThread
@@ -107,16 +109,46 @@ class DeviceNode(LifecycleNode):
     def param(self, name):
         return self.get_parameter(name).value
 
+    def state_path(self, suffix: str) -> pathlib.Path:
+        """Where this node keeps a file of its own state that outlives a restart: <node>.<suffix>
+        in the state directory, beside the master's ledger."""
+        if not self.has_parameter("state_dir"):
+            self._declare("state_dir", "runs/state", "the master's state directory; this node's own state is "
+                                                     "kept there: a shelf's and the claw cell's journal of started "
+                                                     "doses (<node>.doses), a shelf's discharge learner "
+                                                     "(<node>.learner.json) and scale checks "
+                                                     "(<node>.scale_checks.jsonl), what the lift's bowl and the "
+                                                     "claw cell's packets hold (<node>.contents.json)")
+        name = self.get_fully_qualified_name().strip("/").replace("/", "_")
+        return pathlib.Path(self.param("state_dir")) / f"{name}.{suffix}"
+
     def open_journal(self) -> DoseJournal:
         """For a node that dispenses: the journal of the doses it has started
-        (dispense_common.journal), beside the master's ledger."""
-        self._declare("state_dir", "runs/state", "the master's state directory; this node's journal of "
-                                                 "started doses (a shelf's: and what its discharge learner "
-                                                 "learned, <node>.learner.json, and its scale checks, "
-                                                 "<node>.scale_checks.jsonl) is kept there")
-        name = self.get_fully_qualified_name().strip("/").replace("/", "_")
-        self.journal = DoseJournal(pathlib.Path(self.param("state_dir")) / f"{name}.doses")
+        (dispense_common.journal)."""
+        self.journal = DoseJournal(self.state_path("doses"))
         return self.journal
+
+    def contents_file(self, restore: Callable[[dict], None], what: str) -> StateFile:
+        """For a node that shows what a receptacle holds: its state file, and what it held before a
+        restart handed to `restore` (one that cannot be read is reported, and the receptacle shown
+        as it is now: nothing poured, which the next pour corrects)."""
+        file = StateFile(self.state_path("contents.json"))
+        try:
+            kept = file.read()
+            if kept is not None:
+                restore(kept)
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"cannot restore what {what} held before the restart from {file.path} "
+                                    f"({exc}); it is shown from its next pour: see the dose records for the "
+                                    "earlier ones")
+        return file
+
+    def keep_contents(self, file: StateFile, state: dict, what: str) -> None:
+        try:
+            file.write(state)
+        except OSError as exc:
+            self.get_logger().error(f"cannot write {file.path} ({exc}): what {what} holds would not be shown "
+                                    "after a restart of this node; check the state directory")
 
     def watch_stock(self, prefix: str) -> None:
         """For a node that dispenses: report in diagnostics which of its containers (ids that

@@ -10,7 +10,7 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # (heading, module); the device-node base first, since every device node has its parameters.
 NODES = [
-    ("every device node (shelf weigher, lift, claw cell); `state_dir` where doses are dispensed", "dispense_tools.device_node"),
+    ("every device node (shelf weigher, lift, claw cell)", "dispense_tools.device_node"),
     ("`/shelf_N/shelf_weigher`", "shelf_weigher_node.node"),
     ("`/lift/lift`", "lift_node.node"),
     ("`/claw_cell/claw_cell`", "claw_cell_node.node"),

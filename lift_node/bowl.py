@@ -79,6 +79,21 @@ class LiftSchedule:
             self._new_bowl()
             return True
 
+    def state(self) -> dict:
+        """The bowl for the lift's state file (restore)."""
+        with self._cv:
+            return {"bowls": self._bowls, "bowl": self.bowl.to_dict() if self.bowl else None}
+
+    def restore(self, state: dict) -> None:
+        """The bowl on the lift as state() gave it before a restart; ValueError for anything else."""
+        try:
+            bowls, bowl = int(state["bowls"]), state["bowl"]
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a lift's bowl: {state!r}") from exc
+        bowl = None if bowl is None else Bowl.from_dict(bowl)
+        with self._cv:
+            self._bowls, self.bowl = bowls, bowl
+
     def _new_bowl(self) -> None:
         self._bowls += 1
         self.bowl = Bowl(bowl_id=f"bowl_{self._bowls}")

@@ -58,6 +58,9 @@ class LiftNode(DeviceNode):
         self._position_mm = 0.0
         group = ReentrantCallbackGroup()
         self._bowl_pub = self.create_publisher(BowlContents, "bowl", LATCHED)
+        self._bowl_lock = threading.Lock()  # the goals', the release service's and the exchanges' threads
+        self._bowl_file = self.contents_file(self.schedule.restore, "the bowl")
+        self._publish_bowl()  # a bowl kept from before a restart is still on the lift
         self._axis_pub = self.create_publisher(AxisState, "axis", TELEMETRY)
         self.create_service(ReleaseBowl, "release_bowl", self._on_release, callback_group=group)
         self.create_subscription(BowlExchange, "/bowl_exchanges", self._on_exchange, LATCHED)
@@ -263,14 +266,18 @@ class LiftNode(DeviceNode):
             self._publish_bowl()
 
     def _publish_bowl(self):
-        bowl = self.schedule.bowl
-        if bowl is None:
-            return
-        msg = BowlContents(bowl_id=bowl.bowl_id, prescription_id=bowl.prescription_id,
-                           dose_ids=list(bowl.dose_ids), medicines=list(bowl.medicines),
-                           grams=[float(g) for g in bowl.grams], total_g=float(bowl.total_g))
-        msg.stamp = self.get_clock().now().to_msg()
-        self._bowl_pub.publish(msg)
+        """Keep the bowl in the state file, then show it."""
+        with self._bowl_lock:
+            state = self.schedule.state()
+            self.keep_contents(self._bowl_file, state, "the bowl")
+            bowl = state["bowl"]
+            if bowl is None:
+                return
+            msg = BowlContents(bowl_id=bowl["bowl_id"], prescription_id=bowl["prescription_id"],
+                               dose_ids=bowl["dose_ids"], medicines=bowl["medicines"],
+                               grams=[float(g) for g in bowl["grams"]], total_g=float(sum(bowl["grams"])))
+            msg.stamp = self.get_clock().now().to_msg()
+            self._bowl_pub.publish(msg)
 
 
 def main(args=None):

@@ -6,28 +6,25 @@ The file is the shelf's own, beside its journal in the state directory: the shel
 master, learns and uses it. It is replaced whole after each dose, atomically. One that cannot
 be read is reported and the shelf starts from the defaults, which err on the safe side.
 """
-import json
 import os
-import pathlib
 
+from dispense_common.state_file import StateFile
 from shelf_weigher_node.discharge import InflightLearner
 
 
 class LearnerFile:
     def __init__(self, path: str | os.PathLike, log=None):
-        self.path = pathlib.Path(path)
+        self.file = StateFile(path)
+        self.path = self.file.path
         self.log = log
         self.learner = self._read()
 
     def _read(self) -> InflightLearner:
         try:
-            text = self.path.read_bytes()
-        except FileNotFoundError:
-            return InflightLearner()
+            data = self.file.read()
+            return InflightLearner() if data is None else InflightLearner.from_dict(data)
         except OSError as exc:
             return self._defaults(f"cannot read {self.path} ({exc})")
-        try:
-            return InflightLearner.from_dict(json.loads(text))
         except ValueError as exc:
             return self._defaults(f"{self.path} is not a discharge learner's state ({exc})")
 
@@ -37,15 +34,10 @@ class LearnerFile:
         return InflightLearner()
 
     def save(self) -> None:
-        """Write the learner; a crash leaves the previous file or this one, never a part. A write
-        that fails costs only what was learned since the last one, so the dose goes on."""
-        part = self.path.with_name(self.path.name + ".part")
+        """Write the learner. A write that fails costs only what was learned since the last one,
+        so the dose goes on."""
         try:
-            with open(part, "w", encoding="utf-8") as f:
-                json.dump(self.learner.to_dict(), f, indent=1, sort_keys=True)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(part, self.path)
+            self.file.write(self.learner.to_dict())
         except OSError as exc:
             self._warn(f"cannot write {self.path} ({exc}): what the shelf learns of its powders "
                        "is lost when its node stops; check the state directory")

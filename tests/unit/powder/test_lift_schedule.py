@@ -1,8 +1,11 @@
 """The lift's schedule (lift_node.bowl.LiftSchedule), on a clock the test moves: shelves served
 in the order they ask, one bowl per prescription, a hold that runs from the lift's arrival, and
 a release only from the shelf that holds the lift, and a lapsed hold that leaves a shelf only once
-its platform is seen in."""
+its platform is seen in; the bowl kept across a restart."""
+import json
 import threading
+
+import pytest
 
 from lift_node.bowl import LiftSchedule
 
@@ -107,3 +110,28 @@ def test_a_bowl_taken_away_leaves_a_clean_one_for_the_next_prescription():
     schedule.release(2, "RX-2/0/0/0", "Barbary Wolfberry", 2.0)
     schedule.wait_turn(1, "RX-3")  # a prescription whose bowl was not confirmed taken away gets a new one all the same
     assert schedule.bowl is not clean and schedule.bowl.prescription_id == "RX-3"
+
+
+def test_the_bowl_outlives_a_restart_through_its_state():
+    schedule = LiftSchedule(platforms_in)
+    assert schedule.state() == {"bowls": 0, "bowl": None}
+    schedule.wait_turn(1, "RX-1")
+    schedule.release(1, "RX-1/0/0/0", "Chinese Angelica", 3.0)
+    restarted = LiftSchedule(platforms_in)
+    restarted.restore(json.loads(json.dumps(schedule.state())))  # as the state file keeps it
+    bowl = restarted.bowl
+    assert (bowl.bowl_id, bowl.prescription_id, bowl.dose_ids, bowl.grams) == ("bowl_1", "RX-1", ["RX-1/0/0/0"], [3.0])
+    restarted.wait_turn(2, "RX-1")  # the prescription's next dose goes on in the same bowl
+    restarted.release(2, "RX-1/1/0/0", "Radix Glehniae", 2.0)
+    assert restarted.bowl.bowl_id == "bowl_1" and restarted.bowl.total_g == 5.0
+    assert restarted.exchanged("RX-1") and restarted.bowl.bowl_id == "bowl_2"
+
+
+@pytest.mark.parametrize("state", [None, [], {"bowl": None}, {"bowls": "one", "bowl": None},
+                                   {"bowls": 1, "bowl": {"bowl_id": "bowl_1", "grams": [3.0]}},
+                                   {"bowls": 1, "bowl": {"bowl_id": "bowl_1", "lid": True}}])
+def test_state_that_is_not_a_lifts_bowl_is_refused_and_nothing_changes(state):
+    schedule = LiftSchedule(platforms_in)
+    with pytest.raises(ValueError):
+        schedule.restore(state)
+    assert schedule.state() == {"bowls": 0, "bowl": None}

@@ -1,0 +1,25 @@
+"""A device node's state file: read back as written, replaced whole, absent until written."""
+import pytest
+
+from dispense_common.state_file import StateFile
+
+
+def test_written_state_reads_back_and_leaves_no_part_file(tmp_path):
+    f = StateFile(tmp_path / "lift_lift.contents.json")
+    assert f.read() is None
+    f.write({"bowls": 2, "bowl": {"bowl_id": "bowl_2", "grams": [1.5]}})
+    f.write({"bowls": 3, "bowl": None})
+    assert f.read() == {"bowls": 3, "bowl": None}
+    assert [p.name for p in tmp_path.iterdir()] == ["lift_lift.contents.json"]
+
+
+def test_a_file_that_is_not_json_is_a_value_error(tmp_path):
+    (tmp_path / "x.json").write_bytes(b'{"bowls": 3, "bo')  # cut short
+    with pytest.raises(ValueError):
+        StateFile(tmp_path / "x.json").read()
+
+
+def test_a_directory_that_is_not_there_is_an_os_error(tmp_path):
+    f = StateFile(tmp_path / "missing" / "x.json")
+    with pytest.raises(OSError):
+        f.write({"bowls": 1})
