@@ -2,11 +2,33 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7415463813
+    nanoseconds: 6371839445
   starting_time:
-    nanoseconds_since_epoch: 1797065044879249018
-  message_count: 19256
+    nanoseconds_since_epoch: 1798137846000042535
+  message_count: 7974
   topics_with_message_count:
+    - topic_metadata:
+        name: /prescriptions
+        type: dispense_msgs/msg/Prescription
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_b4327e4b06ee4737ebc5712a9adbd3b3a34f20cde1ac2663868413ad0f05b862
+      message_count: 1
     - topic_metadata:
         name: /sim/ground_truth
         type: dispense_msgs/msg/SimTruth
@@ -49,52 +71,23 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-      message_count: 624
-    - topic_metadata:
-        name: /dose_records
-        type: dispense_msgs/msg/DoseRecord
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_a23b1e1033839654e0e00c23c298b021c2476afbf1ca66ea7bcdeaa7edf9bd02
-      message_count: 2
-    - topic_metadata:
-        name: /prescription_status
-        type: dispense_msgs/msg/PrescriptionStatus
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_093a930607d790d933237d11467fc20df36b47ab7684dea3b1f83b83d8cc0b66
-      message_count: 3
+      message_count: 22
     - topic_metadata:
         name: /shelf_1/axis
         type: dispense_msgs/msg/AxisState
@@ -116,7 +109,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
-      message_count: 7378
+      message_count: 1682
     - topic_metadata:
         name: /shelf_1/weight
         type: dispense_msgs/msg/WeightReading
@@ -138,73 +131,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_32517b0a3a383c7040617c723aa29145d36ea3d7821b9ab6e15221e1cf216565
-      message_count: 3686
-    - topic_metadata:
-        name: /lift/axis
-        type: dispense_msgs/msg/AxisState
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
-      message_count: 1003
-    - topic_metadata:
-        name: /shelf_1/dispense_from_gallipot/_action/feedback
-        type: dispense_msgs/action/DispenseFromGallipot_FeedbackMessage
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_7d5b00f6ada712a01e208ed32cbf368fd83065213aeb003c32afab68dedd7bfc
-      message_count: 104
-    - topic_metadata:
-        name: /shelf_1/dispense_from_gallipot/_action/status
-        type: action_msgs/msg/GoalStatusArray
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
-      message_count: 3
+      message_count: 841
     - topic_metadata:
         name: /shelf_2/axis
         type: dispense_msgs/msg/AxisState
@@ -226,7 +153,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
-      message_count: 4201
+      message_count: 2792
     - topic_metadata:
         name: /shelf_2/weight
         type: dispense_msgs/msg/WeightReading
@@ -248,10 +175,10 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_32517b0a3a383c7040617c723aa29145d36ea3d7821b9ab6e15221e1cf216565
-      message_count: 2097
+      message_count: 1396
     - topic_metadata:
-        name: /prescriptions
-        type: dispense_msgs/msg/Prescription
+        name: /lift/axis
+        type: dispense_msgs/msg/AxisState
         serialization_format: cdr
         offered_qos_profiles:
           - history: unknown
@@ -269,8 +196,74 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_b4327e4b06ee4737ebc5712a9adbd3b3a34f20cde1ac2663868413ad0f05b862
-      message_count: 1
+        type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
+      message_count: 946
+    - topic_metadata:
+        name: /lift/bowl
+        type: dispense_msgs/msg/BowlContents
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_e2e38fe0a7a5fe6d1adb75021ff5b3d65ef7dad9bf4f01d37cd53ec64d5ac6d9
+      message_count: 3
+    - topic_metadata:
+        name: /shelf_1/dispense_from_gallipot/_action/feedback
+        type: dispense_msgs/action/DispenseFromGallipot_FeedbackMessage
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_7d5b00f6ada712a01e208ed32cbf368fd83065213aeb003c32afab68dedd7bfc
+      message_count: 103
+    - topic_metadata:
+        name: /shelf_1/dispense_from_gallipot/_action/status
+        type: action_msgs/msg/GoalStatusArray
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
+      message_count: 2
     - topic_metadata:
         name: /shelf_2/dispense_from_gallipot/_action/feedback
         type: dispense_msgs/action/DispenseFromGallipot_FeedbackMessage
@@ -292,7 +285,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_7d5b00f6ada712a01e208ed32cbf368fd83065213aeb003c32afab68dedd7bfc
-      message_count: 147
+      message_count: 172
     - topic_metadata:
         name: /shelf_2/dispense_from_gallipot/_action/status
         type: action_msgs/msg/GoalStatusArray
@@ -359,6 +352,72 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
       message_count: 3
+    - topic_metadata:
+        name: /bowl_exchanges
+        type: dispense_msgs/msg/BowlExchange
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_c880c6aa0ad4477162c42755d336dc01be1704146c5cba95de9db1e63c404f4c
+      message_count: 1
+    - topic_metadata:
+        name: /dose_records
+        type: dispense_msgs/msg/DoseRecord
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_a23b1e1033839654e0e00c23c298b021c2476afbf1ca66ea7bcdeaa7edf9bd02
+      message_count: 2
+    - topic_metadata:
+        name: /prescription_status
+        type: dispense_msgs/msg/PrescriptionStatus
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_093a930607d790d933237d11467fc20df36b47ab7684dea3b1f83b83d8cc0b66
+      message_count: 4
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -366,9 +425,9 @@ rosbag2_bagfile_information:
   files:
     - path: fault_empty_gallipot_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797065044879249018
+        nanoseconds_since_epoch: 1798137846000042535
       duration:
-        nanoseconds: 7415463813
-      message_count: 19256
+        nanoseconds: 6371839445
+      message_count: 7974
   custom_data: ~
   ros_distro: jazzy

@@ -2,11 +2,187 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 14978633136
+    nanoseconds: 15685620797
   starting_time:
-    nanoseconds_since_epoch: 1797065022715825740
-  message_count: 40177
+    nanoseconds_since_epoch: 1798137819118509526
+  message_count: 27484
   topics_with_message_count:
+    - topic_metadata:
+        name: /diagnostics
+        type: diagnostic_msgs/msg/DiagnosticArray
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+      message_count: 62
+    - topic_metadata:
+        name: /lift/axis
+        type: dispense_msgs/msg/AxisState
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
+      message_count: 1333
+    - topic_metadata:
+        name: /lift/bowl
+        type: dispense_msgs/msg/BowlContents
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_e2e38fe0a7a5fe6d1adb75021ff5b3d65ef7dad9bf4f01d37cd53ec64d5ac6d9
+      message_count: 13
+    - topic_metadata:
+        name: /bowl_exchanges
+        type: dispense_msgs/msg/BowlExchange
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_c880c6aa0ad4477162c42755d336dc01be1704146c5cba95de9db1e63c404f4c
+      message_count: 1
+    - topic_metadata:
+        name: /dose_records
+        type: dispense_msgs/msg/DoseRecord
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_a23b1e1033839654e0e00c23c298b021c2476afbf1ca66ea7bcdeaa7edf9bd02
+      message_count: 6
+    - topic_metadata:
+        name: /prescription_status
+        type: dispense_msgs/msg/PrescriptionStatus
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: transient_local
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_093a930607d790d933237d11467fc20df36b47ab7684dea3b1f83b83d8cc0b66
+      message_count: 8
+    - topic_metadata:
+        name: /shelf_2/axis
+        type: dispense_msgs/msg/AxisState
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
+      message_count: 8624
+    - topic_metadata:
+        name: /shelf_2/weight
+        type: dispense_msgs/msg/WeightReading
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_32517b0a3a383c7040617c723aa29145d36ea3d7821b9ab6e15221e1cf216565
+      message_count: 4312
     - topic_metadata:
         name: /prescriptions
         type: dispense_msgs/msg/Prescription
@@ -52,8 +228,8 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_131009a33e39de214db18f52b76356160487b7467c154ee75dbbdf7f7cc66595
       message_count: 6
     - topic_metadata:
-        name: /diagnostics
-        type: diagnostic_msgs/msg/DiagnosticArray
+        name: /shelf_2/dispense_from_gallipot/_action/feedback
+        type: dispense_msgs/action/DispenseFromGallipot_FeedbackMessage
         serialization_format: cdr
         offered_qos_profiles:
           - history: unknown
@@ -71,11 +247,11 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-      message_count: 1462
+        type_description_hash: RIHS01_7d5b00f6ada712a01e208ed32cbf368fd83065213aeb003c32afab68dedd7bfc
+      message_count: 821
     - topic_metadata:
-        name: /dose_records
-        type: dispense_msgs/msg/DoseRecord
+        name: /shelf_2/dispense_from_gallipot/_action/status
+        type: action_msgs/msg/GoalStatusArray
         serialization_format: cdr
         offered_qos_profiles:
           - history: unknown
@@ -93,52 +269,8 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_a23b1e1033839654e0e00c23c298b021c2476afbf1ca66ea7bcdeaa7edf9bd02
-      message_count: 6
-    - topic_metadata:
-        name: /lift/axis
-        type: dispense_msgs/msg/AxisState
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
-      message_count: 2874
-    - topic_metadata:
-        name: /prescription_status
-        type: dispense_msgs/msg/PrescriptionStatus
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_093a930607d790d933237d11467fc20df36b47ab7684dea3b1f83b83d8cc0b66
-      message_count: 7
+        type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
+      message_count: 8
     - topic_metadata:
         name: /shelf_1/axis
         type: dispense_msgs/msg/AxisState
@@ -160,117 +292,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
-      message_count: 11450
-    - topic_metadata:
-        name: /shelf_1/weight
-        type: dispense_msgs/msg/WeightReading
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_32517b0a3a383c7040617c723aa29145d36ea3d7821b9ab6e15221e1cf216565
-      message_count: 5725
-    - topic_metadata:
-        name: /shelf_2/axis
-        type: dispense_msgs/msg/AxisState
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_7fc2819dce473e75a23cbd2c40d4f6d3c24f464f41c28f362bdfc698f968f932
-      message_count: 11446
-    - topic_metadata:
-        name: /shelf_2/weight
-        type: dispense_msgs/msg/WeightReading
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_32517b0a3a383c7040617c723aa29145d36ea3d7821b9ab6e15221e1cf216565
-      message_count: 5723
-    - topic_metadata:
-        name: /lift/bring_bowl_to_shelf/_action/feedback
-        type: dispense_msgs/action/BringBowlToShelf_FeedbackMessage
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: volatile
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_2ee5526c9f0132ecbee95cc517445584011b7ae51c1d0ba5a3e6ebc787e203a7
-      message_count: 6
-    - topic_metadata:
-        name: /lift/bring_bowl_to_shelf/_action/status
-        type: action_msgs/msg/GoalStatusArray
-        serialization_format: cdr
-        offered_qos_profiles:
-          - history: unknown
-            depth: 0
-            reliability: reliable
-            durability: transient_local
-            deadline:
-              sec: 9223372036
-              nsec: 854775807
-            lifespan:
-              sec: 9223372036
-              nsec: 854775807
-            liveliness: automatic
-            liveliness_lease_duration:
-              sec: 9223372036
-              nsec: 854775807
-            avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
-      message_count: 18
+      message_count: 7752
     - topic_metadata:
         name: /shelf_1/dispense_from_gallipot/_action/feedback
         type: dispense_msgs/action/DispenseFromGallipot_FeedbackMessage
@@ -292,7 +314,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_7d5b00f6ada712a01e208ed32cbf368fd83065213aeb003c32afab68dedd7bfc
-      message_count: 710
+      message_count: 705
     - topic_metadata:
         name: /shelf_1/dispense_from_gallipot/_action/status
         type: action_msgs/msg/GoalStatusArray
@@ -316,8 +338,8 @@ rosbag2_bagfile_information:
         type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
       message_count: 8
     - topic_metadata:
-        name: /shelf_2/dispense_from_gallipot/_action/feedback
-        type: dispense_msgs/action/DispenseFromGallipot_FeedbackMessage
+        name: /shelf_1/weight
+        type: dispense_msgs/msg/WeightReading
         serialization_format: cdr
         offered_qos_profiles:
           - history: unknown
@@ -335,10 +357,32 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_7d5b00f6ada712a01e208ed32cbf368fd83065213aeb003c32afab68dedd7bfc
-      message_count: 727
+        type_description_hash: RIHS01_32517b0a3a383c7040617c723aa29145d36ea3d7821b9ab6e15221e1cf216565
+      message_count: 3805
     - topic_metadata:
-        name: /shelf_2/dispense_from_gallipot/_action/status
+        name: /lift/bring_bowl_to_shelf/_action/feedback
+        type: dispense_msgs/action/BringBowlToShelf_FeedbackMessage
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_2ee5526c9f0132ecbee95cc517445584011b7ae51c1d0ba5a3e6ebc787e203a7
+      message_count: 5
+    - topic_metadata:
+        name: /lift/bring_bowl_to_shelf/_action/status
         type: action_msgs/msg/GoalStatusArray
         serialization_format: cdr
         offered_qos_profiles:
@@ -358,7 +402,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e
-      message_count: 8
+      message_count: 14
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -366,9 +410,9 @@ rosbag2_bagfile_information:
   files:
     - path: granule_demo_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797065022715825740
+        nanoseconds_since_epoch: 1798137819118509526
       duration:
-        nanoseconds: 14978633136
-      message_count: 40177
+        nanoseconds: 15685620797
+      message_count: 27484
   custom_data: ~
   ros_distro: jazzy
