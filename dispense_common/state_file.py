@@ -21,6 +21,7 @@ class StateFile:
 
     def write(self, data) -> None:
         """Raises OSError when the file cannot be written; the previous one stays."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         part = self.path.with_name(self.path.name + ".part")
         with open(part, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=1, sort_keys=True)

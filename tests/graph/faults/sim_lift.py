@@ -3,6 +3,7 @@ controller in process, not started (autostart off): the test walks its lifecycle
 spun and active beside a node of its own. There are no shelves, so the lift does not look for
 their platforms unless the test asks (check_platforms) and plays the shelves itself."""
 import contextlib
+import tempfile
 import threading
 
 import rclpy
@@ -17,19 +18,22 @@ from tests.ros_graph import fresh_domain_id
 
 @contextlib.contextmanager
 def sim_lift(**parameters):
-    """Yields (lift node, its context); parameters override the lift's own."""
+    """Yields (lift node, its context); parameters override the lift's own. Its state (the bowl)
+    is kept in a directory of this lift's own unless a test gives it one (state_dir)."""
     parameters.setdefault("check_platforms", False)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    node = LiftNode(context=context, namespace="/lift", parameter_overrides=[
-        Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
-        Parameter("sim_device", value="lift"), Parameter("autostart", value=False)]
-        + [Parameter(name, value=value) for name, value in parameters.items()])
-    try:
-        yield node, context
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+    with tempfile.TemporaryDirectory() as own_dir:
+        parameters.setdefault("state_dir", own_dir)
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=fresh_domain_id())
+        node = LiftNode(context=context, namespace="/lift", parameter_overrides=[
+            Parameter("driver", value="sim"), Parameter("sim_config", value="config/sim_cell.yaml"),
+            Parameter("sim_device", value="lift"), Parameter("autostart", value=False)]
+            + [Parameter(name, value=value) for name, value in parameters.items()])
+        try:
+            yield node, context
+        finally:
+            node.destroy_node()
+            rclpy.shutdown(context=context)
 
 
 @contextlib.contextmanager

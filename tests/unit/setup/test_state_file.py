@@ -19,7 +19,10 @@ def test_a_file_that_is_not_json_is_a_value_error(tmp_path):
         StateFile(tmp_path / "x.json").read()
 
 
-def test_a_directory_that_is_not_there_is_an_os_error(tmp_path):
-    f = StateFile(tmp_path / "missing" / "x.json")
+def test_a_state_directory_not_there_yet_is_made_and_one_that_cannot_be_is_an_os_error(tmp_path):
+    f = StateFile(tmp_path / "state" / "x.json")
+    f.write({"bowls": 1})
+    assert f.read() == {"bowls": 1}
+    (tmp_path / "file").write_text("")
     with pytest.raises(OSError):
-        f.write({"bowls": 1})
+        StateFile(tmp_path / "file" / "x.json").write({"bowls": 1})
