@@ -291,6 +291,13 @@ class Ledger:
             waiting.setdefault(r["cell"], r["prescription_id"])
         return waiting
 
+    def last_exchanges(self) -> list[dict]:
+        """Per cell, its latest confirmed bowl (packets) exchange: cell, prescription_id,
+        operator_id, exchanged (the ledger's time)."""
+        rows = self._db.execute("SELECT cell, prescription_id, operator_id, MAX(exchanged) AS exchanged"
+                                " FROM mixing_bowls WHERE exchanged IS NOT NULL GROUP BY cell ORDER BY cell")
+        return [dict(r) for r in rows]
+
     def bowls(self) -> list[dict]:
         return [dict(r) for r in self._db.execute("SELECT * FROM mixing_bowls ORDER BY began")]
 

@@ -170,6 +170,12 @@ class MasterNode(Node):
         self._record_pub = self.create_publisher(DoseRecord, "/dose_records", RECORDS)
         self._inventory_pub = self.create_publisher(Inventory, "/inventory", LATCHED)
         self._exchange_pub = self.create_publisher(BowlExchange, "/bowl_exchanges", LATCHED)
+        # The exchanges the last master published went with its process: each cell's latest again,
+        # for a lift or claw cell that was down when it was confirmed and still shows that bowl.
+        for last in self.ledger.last_exchanges():
+            self._exchange_pub.publish(BowlExchange(stamp=self.get_clock().now().to_msg(), cell=last["cell"],
+                                                    prescription_id=last["prescription_id"],
+                                                    operator_id=last["operator_id"]))
 
         # The master runs on one thread (main() below) and no callback blocks: the order book,
         # the ledger and the outbox each have one writer.

@@ -2,7 +2,8 @@
 restarted node shows it again on its latched topic (before, a restarted lift showed only the
 doses poured after the restart, in a "new" bowl that physically held the earlier ones too).
 One node at a time, over its simulated controller in process, on a domain of its own; the
-restart is a new node on the same state directory."""
+restart is a new node on the same state directory. A master that starts publishes each cell's
+latest bowl exchange again, for a lift or claw cell that was down when it was confirmed."""
 import threading
 
 import pytest
@@ -11,12 +12,13 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from claw_cell_node.node import ClawCellNode
 from claw_cell_node.retrieval import Scan
 from dispense_common import errors
-from dispense_msgs.msg import BowlContents, Packets
+from dispense_common.ledger import Ledger
+from dispense_msgs.msg import BowlContents, BowlExchange, Packets
 from dispense_msgs.srv import ReleaseBowl
 from tests.graph.faults.sim_lift import active_lift
 from tests.graph.faults.test_lift_hold import bowl_request
 from tests.graph.sim_device import active_device, fill
-from tests.ros_graph import wait_until
+from tests.ros_graph import graph_env, python_cmd, running, spinning_node, wait_until
 
 pytestmark = pytest.mark.timeout(180)
 LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -68,3 +70,20 @@ def test_a_state_file_that_cannot_be_read_is_reported_and_the_cell_starts_with_e
         packets = heard(node, Packets, "/claw_cell/packets")
         assert packets.turntable_id == "turntable_1" and not packets.packets
         node.trigger_deactivate()
+
+
+def test_a_starting_master_publishes_each_cells_last_exchange_again(tmp_path):
+    (tmp_path / "state").mkdir()
+    ledger = Ledger(str(tmp_path / "state" / "ledger.sqlite"))
+    ledger.bowl_begun("powder", "RX-1")
+    ledger.bowl_ready("RX-1")
+    assert ledger.bowl_exchanged("powder", "RX-1", "op_wu")
+    env = graph_env()
+    args = python_cmd("-m", "master_node.node", "--ros-args", "-p", f"state_dir:={tmp_path / 'state'}",
+                      "-p", "require_signatures:=false")
+    with open(tmp_path / "master.log", "w") as log, running(args, env, lifetime_s=60, stdout=log, stderr=log), \
+            spinning_node("exchanges_test", int(env["ROS_DOMAIN_ID"])) as node:
+        got = []
+        node.create_subscription(BowlExchange, "/bowl_exchanges", got.append, LATEST)
+        assert wait_until(lambda: got, 30.0), (tmp_path / "master.log").read_text()[-2000:]
+        assert [(m.cell, m.prescription_id, m.operator_id) for m in got] == [("powder", "RX-1", "op_wu")]

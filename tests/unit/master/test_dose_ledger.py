@@ -273,3 +273,19 @@ def test_prescriptions_keep_the_order_they_came_in_whatever_the_clock_says(tmp_p
     assert [p["id"] for p in ledger.prescriptions("accepted")] == ["RX-A", "RX-B", "RX-C", "RX-R"]
     assert [r["prescription_id"] for r in ledger.rejections()] == ["RX-R"]
     ledger.close()
+
+
+def test_the_last_exchange_of_each_cell_is_what_a_starting_master_publishes_again(tmp_path):
+    now = [100.0]
+    ledger = Ledger(str(tmp_path / "ledger.sqlite"), clock=lambda: now[0])
+    for cell, pid, operator in [("powder", "RX-1", "op_wu"), ("herb", "RX-2", "op_li"), ("powder", "RX-3", "op_li")]:
+        ledger.bowl_begun(cell, pid)
+        ledger.bowl_ready(pid)
+        now[0] += 10.0
+        assert ledger.bowl_exchanged(cell, pid, operator)
+    ledger.bowl_begun("powder", "RX-4")  # on the lift now, not exchanged
+    ledger.bowl_ready("RX-4")
+    assert ledger.last_exchanges() == [
+        {"cell": "herb", "prescription_id": "RX-2", "operator_id": "op_li", "exchanged": 120.0},
+        {"cell": "powder", "prescription_id": "RX-3", "operator_id": "op_li", "exchanged": 130.0}]
+    assert Ledger(str(tmp_path / "empty.sqlite")).last_exchanges() == []
