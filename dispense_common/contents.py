@@ -28,8 +28,10 @@ class Contents:
             made = cls(**data)
         except TypeError as exc:
             raise ValueError(f"not the contents of a {cls.__name__.lower()}: {data!r}") from exc
-        lists = (made.dose_ids, made.medicines, made.grams)
-        if not all(isinstance(v, list) for v in lists) or len({len(v) for v in lists}) != 1 \
+        # Each field of the kind it is declared (a receptacle's id a str, a packet's index an int).
+        if not all(isinstance(getattr(made, f.name), f.type) for f in dataclasses.fields(made)) \
+                or len({len(made.dose_ids), len(made.medicines), len(made.grams)}) != 1 \
+                or not all(isinstance(s, str) for s in made.dose_ids + made.medicines) \
                 or not all(isinstance(g, (int, float)) and not isinstance(g, bool) for g in made.grams):
             raise ValueError(f"not the contents of a {cls.__name__.lower()}: {data!r}")
         return made

@@ -60,6 +60,10 @@ def test_the_packets_outlive_a_restart_through_their_state():
     {"sets": 1, "turntable_id": "t", "prescription_id": "", "packets": [{"index": 0, "grams": [1.0]}]},
     {"sets": 1, "turntable_id": "t", "prescription_id": "", "packets": [
         {"index": 0, "dose_ids": ["d"], "medicines": ["m"], "grams": ["1.0"]}]},
+    {"sets": 1, "turntable_id": "t", "prescription_id": "", "packets": [
+        {"index": 0, "dose_ids": [7], "medicines": ["m"], "grams": [1.0]}]},
+    {"sets": 1, "turntable_id": "t", "prescription_id": "", "packets": [
+        {"index": "0", "dose_ids": ["d"], "medicines": ["m"], "grams": [1.0]}]},
 ])
 def test_state_that_is_not_a_turntables_is_refused_and_nothing_changes(state):
     t = Turntable()

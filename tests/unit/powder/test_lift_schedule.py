@@ -129,7 +129,8 @@ def test_the_bowl_outlives_a_restart_through_its_state():
 
 @pytest.mark.parametrize("state", [None, [], {"bowl": None}, {"bowls": "one", "bowl": None},
                                    {"bowls": 1, "bowl": {"bowl_id": "bowl_1", "grams": [3.0]}},
-                                   {"bowls": 1, "bowl": {"bowl_id": "bowl_1", "lid": True}}])
+                                   {"bowls": 1, "bowl": {"bowl_id": "bowl_1", "lid": True}},
+                                   {"bowls": 1, "bowl": {"bowl_id": 1}}])
 def test_state_that_is_not_a_lifts_bowl_is_refused_and_nothing_changes(state):
     schedule = LiftSchedule(platforms_in)
     with pytest.raises(ValueError):
