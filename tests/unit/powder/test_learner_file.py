@@ -97,10 +97,11 @@ def test_an_unreadable_file_is_reported_not_raised(tmp_path):
 def test_a_learner_that_cannot_be_written_does_not_stop_the_dose(tmp_path):
     fw, backend = make_shelf(seed=7, stock_g=400.0)
     log = Log()
-    unwritable = LearnerFile(tmp_path / "missing" / "learner.json", log)
+    (tmp_path / "not_a_dir").write_text("")
+    unwritable = LearnerFile(tmp_path / "not_a_dir" / "learner.json", log)
     out = dose(sequence(ShelfWeigherDriver(backend), unwritable), 0)
     assert out.measured_g == pytest.approx(5.0, abs=0.2)
-    assert "cannot write" in log.warnings[0] and "missing" in log.warnings[0]
+    assert any("cannot write" in w and "not_a_dir" in w for w in log.warnings), log.warnings
 
 
 def test_the_file_holds_only_what_was_learned(tmp_path):
