@@ -15,7 +15,8 @@ benchmark's (201-212, +-0.8 g) ours took 752 s an order instead of 831 s, at 0.3
 readings' timing, so the error and grasps moved within the seeds' scatter). A blended move out
 of an open drawer crosses its wall before it comes down; that cost about 18 s of the saving.
 A threshold sweep gives each side's error-versus-grasps curve; a fit of execution time against
-grasps gives the time budget.
+grasps gives the time budget. Beside the per-herb errors, each side's error of whole packets: all
+the herbs in a packet together against the packet's dose, which is what the patient gets.
 
 The oracle is a bound, not an algorithm: our loop and motion with a width model that reads the
 simulation's own expected grams at the scanned point (`OracleWidth`), so only the chance draw of
@@ -197,6 +198,7 @@ def _dispense_job(job, herbs, packets) -> dict:
 
     res = table4(width_models, seed, strategy, motion, herbs, packets)
     return {"err": {h: np.abs(res[h]["errors"]).tolist() for h in herbs},
+            "packet_err": [sum(res[h]["errors"][p] for h in herbs) for p in range(packets)],
             "cycles": {h: res[h]["cycles"] for h in herbs}, "exec_time_s": res["exec_time_s"],
             "noted": {h: models[h].noted for h in herbs if isinstance(models[h], TruthProbe)}}
 
@@ -219,7 +221,9 @@ def _dispense_all(experiments, herbs, seeds, packets, configs: dict) -> dict:
         first = {h: [n for r in done for n in r["noted"].get(h, []) if n[0] == dose[h]] for h in herbs}
         # Every grasp in the order it was made, one list per drawer opening (run and herb).
         sequences = [r["noted"][h] for r in done for h in herbs if r["noted"].get(h)]
+        packet_err = np.abs([e for r in done for e in r["packet_err"]])
         out[name] = {"err": err, "cycles": cycles, "times": times, "first": first, "sequences": sequences,
+                     "packet_mean_error_g": float(np.mean(packet_err)), "packet_max_error_g": float(np.max(packet_err)),
                      "avg_error_g": _mean([_mean(err[h]) for h in herbs]),
                      "max_error_g": max(max(err[h]) for h in herbs),
                      "avg_grasps": _mean([_mean(cycles[h]) for h in herbs]),
@@ -272,6 +276,20 @@ def run(smoke: bool = False) -> dict:
                  "ours (sim)"],
                 [["time", mmss(PHARMACIST_TIME_S), mmss(paper_time), mmss(results["paper_refinement"]["exec_time_s"]),
                   mmss(results["paper_with_our_motion"]["exec_time_s"]), mmss(results["ours"]["exec_time_s"])]])
+
+    # What the patient gets: a packet's grams of all the herbs together against the packet's dose.
+    packet_dose = sum(g for k, _, g in YI_GUAN_JIAN if k in herbs)
+    rows = []
+    for side in sides:
+        r = results[side]
+        figures[f"{side}.packet.mean_abs_error_g"] = round(r["packet_mean_error_g"], 3)
+        figures[f"{side}.packet.max_abs_error_g"] = round(r["packet_max_error_g"], 3)
+        figures[f"{side}.packet.max_abs_error_pct"] = round(100 * r["packet_max_error_g"] / packet_dose, 2)
+        rows.append([side, round(r["packet_mean_error_g"], 2), round(r["packet_max_error_g"], 2),
+                     f"{100 * r['packet_max_error_g'] / packet_dose:.1f} %"])
+    print_table(f"Whole packets ({packet_dose:.2f} g of {len(herbs)} herb{'s' * (len(herbs) != 1)} each): "
+                f"|true grams - dose|, "
+                f"{len(seeds)} runs x {packets} packets", ["side", "mean g", "max g", "max of dose"], rows)
 
     # What the first grasp's scatter is made of: the simulation's state at the grasp point, which
     # ours did not predict, and the chance draw of which pieces the jaws keep, which nothing can.
