@@ -117,4 +117,3 @@ class ScaleChecks:
                 f"{text}: the load cell is out of tolerance; adjust it with the test weight (dispense check-scale "
                 "... --adjust) or have it serviced; it serves again once a check passes"))
         return text
-

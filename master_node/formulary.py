@@ -691,8 +691,6 @@ def _describe(box: Container) -> str:
     return f"{box.medicine_code}, tag {box.tag}"
 
 
-
-
 def _hsv_json(box: Container) -> str | None:
     return json.dumps(box.hsv) if box.hsv is not None else None
 
