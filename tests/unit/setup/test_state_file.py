@@ -26,3 +26,15 @@ def test_a_state_directory_not_there_yet_is_made_and_one_that_cannot_be_is_an_os
     (tmp_path / "file").write_text("")
     with pytest.raises(OSError):
         StateFile(tmp_path / "file" / "x.json").write({"bowls": 1})
+
+
+def test_a_state_the_file_holds_already_is_not_written_again(tmp_path):
+    path = tmp_path / "x.json"
+    StateFile(path).write({"bowls": 1, "bowl": None})
+    kept = StateFile(path)
+    assert kept.read() == {"bowls": 1, "bowl": None}
+    path.write_text('{"bowls": 1, "bowl": null, "marker": true}')  # would be replaced by any write
+    kept.write({"bowl": None, "bowls": 1})
+    assert "marker" in path.read_text()
+    kept.write({"bowls": 2, "bowl": None})
+    assert StateFile(path).read() == {"bowls": 2, "bowl": None}
