@@ -62,6 +62,17 @@ than shipped:
 Two things put doses over. A burst's 0.1-0.2 g is fed blind: its stream lands a lead later, but a
 wall layer that breaks during it lands at once. And the prediction at the cut scatters 0.06-0.08 g
 once learned, where the sim's own in-flight mass scatters about 0.04 g from dose to dose.
+
+Also tried and not kept: the shipped controller with a counted 400 Hz burst in place of the fine
+feed's slow make-up once the coarse stream has landed. When the fitted reading was more than a
+threshold short, the burst was sized by the coarse run's landed grams per step, for the
+shortfall less a reserve and less the fine stream still in flight; the fine feed then went on as
+shipped. Reference powder:
+- Threshold 0.10 g, reserve 0.05 g: 0.411 g/s at max 0.18 g, 4 of 72 doses over 0.10 g (seeds
+  11, 0, 1, 2), and 0.404 g/s at max 0.176 g, 5 over, on seeds 3-6. The shipped controller on
+  seeds 3-6: 0.383 g/s at max 0.193 g, 1 over.
+- Threshold 0.25 g, reserve 0.10-0.15 g: 0.392-0.400 g/s at max 0.12-0.14 g.
+The blind burst's scatter is what the rate costs again.
 """
 import argparse
 import math
