@@ -25,7 +25,7 @@ from dispense_common.errors import FirmwareError
 from dispense_common.protocol import Event
 from sim_hardware.herbs import (CLAW_MAX_W_MM, CLAW_MIN_W_MM, DRAWER_DEPTH_MM, DRAWER_L_MM, DRAWER_W_MM, HERBS,
                                 YI_GUAN_JIAN, Drawer, Portion)
-from sim_hardware.loadcell import TAL220_5KG, LoadCell
+from sim_hardware.loadcell import STANDARD_G, TAL220_5KG, LoadCell
 from sim_hardware.stepper import arg_float
 from sim_hardware.telemetry import TelemetryRate
 from vision_node import kinematics as kin
@@ -58,10 +58,11 @@ POUR_TILT_S = 1.5  # assumption: pan tilt servo, each way (calibrated with the a
 POUR_DWELL_S = 1.5  # assumption: herbs sliding off the tilted pan (calibrated with the above)
 WEIGH_WINDOW = 5  # stable = this many consecutive samples ...
 WEIGH_BAND_G = 0.2  # ... within this span (two display steps of the 0.1 g reading)
+# assumption: a pan that has not settled in 15 s is shaken or touched, and the controller says so
+# rather than wait on (after a drop the 6 Hz pan settles within two seconds in the herb benchmark)
 WEIGH_TIMEOUT_S = 15.0
 REMOVE_SPREAD = 0.3  # assumption: lognormal spread of how much of the pan one scoop takes
 HOME_SPEED = 50.0  # mm/s towards the switches (assumption)
-GRAVITY = 9.80665  # standard gravity (CGPM 1901)
 ARM_HOME_XYZ = (0.0, 0.0, kin.PLATFORM_MAX_MM[2])
 
 
@@ -591,7 +592,7 @@ class ClawFirmware:
             portion = self._drop_on_the_way(self.world.held)
             self.world.held = None
             self._cell_to(self._t)
-            impact = math.sqrt(2 * GRAVITY * PAN_DROP_MM / 1000)
+            impact = math.sqrt(2 * STANDARD_G * PAN_DROP_MM / 1000)
             self.cell.add_mass(portion.grams, impact_m_s=impact)
             self.world.pan = portion if self.world.pan is None else self.world.pan.join(portion)
             self._last_weigh = (self._last_weigh[0], False)

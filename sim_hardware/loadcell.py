@@ -15,7 +15,7 @@ import numpy as np
 from dispense_common import errors
 from dispense_common.errors import FirmwareError
 
-STANDARD_G = 9.80665
+STANDARD_G = 9.80665  # m/s^2, standard gravity (3rd CGPM, 1901)
 ADC_BITS = 24
 # HX711 datasheet: channel A at gain 128 spans +-0.5 * AVDD / 128, i.e. 2^24 counts over
 # AVDD / 128, so counts per volt of bridge output = 2^24 * 128 / AVDD.
