@@ -14,6 +14,15 @@ benchmark's (201-212, +-0.8 g) ours took 752 s an order instead of 831 s, at 0.3
 0.366 g average error and 1.90 against 2.02 grasps per packet (decisions differ with the pan
 readings' timing, so the error and grasps moved within the seeds' scatter). A blended move out
 of an open drawer crosses its wall before it comes down; that cost about 18 s of the saving.
+
+Each packet ends once its pour has, as a goal of the claw cell node does (its result says what
+the packet holds), and the benchmark runs that same sequence (retrieval.dispense_herb). The node
+used to start the next packet's grasp only then, where this benchmark let it run beside the pour:
+on seeds 101-110 the node's sequence took 14.7 simulated s per claw cycle, this benchmark's 13.0.
+Now ours grasps the next packet's first portion while the pan pours (retrieval.prefetch), in the
+node as here: 13.3 s per cycle, about 80 s less an order for the node than before and 0.3 s per
+cycle more than the benchmark used to count.
+
 A threshold sweep gives each side's error-versus-grasps curve; a fit of execution time against
 grasps gives the time budget. Beside the per-herb errors, each side's error of whole packets: all
 the herbs in a packet together against the packet's dose, which is what the patient gets.

@@ -23,7 +23,7 @@ class Motion:
     docs/serial_protocol.md), scanning from no lower than the travel height (no climb before
     crossing), among the five densest ROIs the one farthest from earlier grasps (untouched bed
     rather than an earlier grasp's crater), the next grasp's image taken on the way out of the
-    drawer (see `DriverClawCell.place`), and the arm waiting right above that grasp's point while
+    drawer (see `DriverClawCell.grasp`), and the arm waiting right above that grasp's point while
     the pan settles (`park_point`)."""
 
     blend: bool = False
@@ -98,7 +98,6 @@ class DriverClawCell:
         self.groups = {"arm": _Group(), "pan": _Group()}
         self.last_scan: Scan | None = None
         self.grasped: dict[str, list] = {}  # drawer -> drawer-frame points where the claw closed
-        self._just_grasped: tuple[str, float] | None = None  # (drawer, width) of a grasp not yet placed
         self._ahead: tuple[str, Scan] | None = None  # the next grasp's scan, taken after the last one
 
     # -- plumbing -----------------------------------------------------------------------
@@ -177,22 +176,19 @@ class DriverClawCell:
         done = self._call("arm", lambda: self.driver.grasp(drawer, round(x, 1), round(y, 1), round(width_mm, 1),
                                                             path=self._path()))
         self.grasped.setdefault(drawer, []).append((done.x, done.y))
-        self._just_grasped = (drawer, width_mm)
-
-    def place(self) -> None:
-        """With `scan_ahead`, the claw leaves the drawer by the scan pose and the vision takes the
-        next grasp's image there: nothing touches the bed again before that grasp (herbs put back
-        discard it), and a grasp for fewer grams takes the middle of the same ROI. The vision
-        service captures and computes in one call, so here the arm waits for it; the in-process
-        cell (dispense_tools/sim_claw_cell.py) lets the compute run while the claw places."""
-        if self.motion.scan_ahead and self._just_grasped is not None:
-            drawer, width = self._just_grasped
+        if self.motion.scan_ahead:
+            # The claw leaves the drawer by the scan pose and the vision takes the next grasp's
+            # image there: nothing touches the bed again before that grasp (herbs put back discard
+            # it), and a grasp for fewer grams takes the middle of the same ROI. The vision service
+            # captures and computes in one call, so here the arm waits for it; the in-process cell
+            # (dispense_tools/sim_claw_cell.py) lets the compute run while the claw places.
             self._go_scan(drawer)
             xyz, joints = self._scan_pose(drawer)
-            self._ahead = (drawer, self.locate(drawer, width, xyz, joints, self.motion.roi_candidates,
+            self._ahead = (drawer, self.locate(drawer, width_mm, xyz, joints, self.motion.roi_candidates,
                                                self.grasped.get(drawer, [])))
             self.last_scan = self._ahead[1]
-        self._just_grasped = None
+
+    def place(self) -> None:
         self._call("arm", lambda: self.driver.place(path=self._path()))
 
     def weigh(self, park_over: str | None = None) -> float:

@@ -26,7 +26,7 @@ from typing import Callable
 
 from claw_cell_node import calibration
 from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, DriverClawCell, Locate
-from claw_cell_node.retrieval import OURS, PAPER, HerbResult, fill_packet
+from claw_cell_node.retrieval import OURS, PAPER, Grasp, HerbResult, fill_packet, prefetch
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
 from dispense_common.journal import is_dose_id
@@ -78,6 +78,7 @@ class _Herb:
     code: str  # the herb's code, for its calibration
     model: calibration.WidthModel | None = None  # ours, as its last packet refined it: stored once it is put away
     carried: bool = False  # the claw holds what it took back from the last pan
+    prefetched: Grasp | None = None  # the claw holds the next packet's first portion
 
 
 class PacketFiller:
@@ -161,12 +162,15 @@ class PacketFiller:
             out.container_tag = herb.tag
             cell, cell.cancel = herb.cell, cancel
             herb.model = model if ours else None
+            prefetched, herb.prefetched = herb.prefetched, None
             packet, herb.carried = fill_packet(
                 cell, herb.drawer, req.target_g, req.packet_index, model, strategy, req.dose_id, herb.carried,
                 req.last_packet, herb.result,
-                on_step=lambda step, r: feedback(STEP_PHASES[step], r.grasps, r.reading_g))
+                on_step=lambda step, r: feedback(STEP_PHASES[step], r.grasps, r.reading_g), prefetched=prefetched)
+            if not (req.last_packet or herb.carried):
+                herb.prefetched = self._prefetch(herb, req, model, strategy)
             # The pour first: once it has ended the packet holds what was weighed, whatever the
-            # arm's moves beside it (a park) may still fail with.
+            # arm's moves beside it (a park, the next portion's grasp) may still fail with.
             cell.settle("pan")
             out.poured = True
             out.measured_g = packet.reading_g
@@ -193,6 +197,17 @@ class PacketFiller:
         out.device_time_s = max(0.0, self._status_t() - start_t)
         self._finished[req.dose_id] = out
         return out
+
+    def _prefetch(self, herb: _Herb, req: PacketRequest, model, strategy) -> Grasp | None:
+        """The next packet's first portion, grasped while this packet pours (its packets of one
+        herb have one target). A grasp that fails is the next packet's to meet again and report:
+        this packet is poured whatever the arm does."""
+        try:
+            return prefetch(herb.cell, herb.drawer, req.target_g, model, strategy, herb.result)
+        except (DeviceError, FirmwareError) as exc:
+            self.log("warning", f"{req.herb}: the next packet's portion, grasped while packet "
+                                f"{req.packet_index} pours, failed: {exc}")
+            return None
 
     def _check_pan_empty(self, req: PacketRequest) -> None:
         # What a failed packet left on the pan must not go into another herb's packet, nor a test

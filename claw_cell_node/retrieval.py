@@ -12,8 +12,10 @@ claw mechanism but (a) updates the width model after every grasp from the pan re
 accepts at +-0.8 g, and pours a light packet rather than grasp when even the narrowest opening
 is expected to overshoot by more than the packet is short, (c) lets the pan settle while the arm
 travels back over the drawer (`weigh(park_over=...)`), and (d) pours while the arm fetches the
-next portion (`pour(wait=False)`). (c) and (d) only overlap the pan with the arm: the claw still
-opens over an idle, level pan (the firmware enforces it). How the host moves the platform and
+next portion (`pour(wait=False)`): once a packet's pour has begun, the claw grasps the next
+packet's first portion (`prefetch`), which that packet then weighs first. (c) and (d) only
+overlap the pan with the arm: the claw still opens over an idle, level pan (the firmware
+enforces it). How the host moves the platform and
 where it grasps (blended paths, scan height, which ROI) belong to the `ClawCell` implementation.
 """
 import contextlib
@@ -46,6 +48,7 @@ class ClawCell(Protocol):
     def remove(self, grams: float) -> bool: ...
     def pour(self, packet: int, dose: str, wait: bool = True) -> None: ...
     def return_to(self, drawer: str) -> None: ...
+    def settle_all(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,17 @@ OURS = Strategy(threshold_g=0.8, learn=True, overlap=True, skip_futile=True)
 # serviceable: the message says so too.
 SCANT_SHARE = 0.25
 SCANT_GRASPS = 3
+
+
+@dataclass
+class Grasp:
+    """A portion in the claw, grasped at `scan` with `width_mm` for `missing_g`; `held` False when
+    the claw came up empty (the firmware's GRASP_FAILED), which is a grasp all the same."""
+
+    scan: Scan
+    width_mm: float
+    missing_g: float
+    held: bool = True
 
 
 @dataclass
@@ -110,9 +124,15 @@ def dispense_herb(cell: ClawCell, drawer: str, target_g: float, packets: list[in
     cell.open_drawer(drawer)
     try:
         carried = False  # the claw holds herbs taken back from the previous pan
+        ahead = None  # the claw holds the next packet's first portion
         for n, packet in enumerate(packets):
-            _, carried = fill_packet(cell, drawer, target_g, packet, model, strategy, dose, carried,
-                                     n == len(packets) - 1, out)
+            last = n == len(packets) - 1
+            _, carried = fill_packet(cell, drawer, target_g, packet, model, strategy, dose, carried, last, out,
+                                     prefetched=ahead)
+            ahead = prefetch(cell, drawer, target_g, model, strategy, out) if not (last or carried) else None
+            # A packet ends once its pour has, as the claw cell node's goal does (its result says
+            # the packet holds the herbs): beyond the prefetched grasp, the next waits for it.
+            cell.settle_all()
     except BaseException:
         # A drawer left open blocks the arm; the packet's failure, not the close's, is the news.
         with contextlib.suppress(Exception):
@@ -125,15 +145,19 @@ def dispense_herb(cell: ClawCell, drawer: str, target_g: float, packets: list[in
 
 def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model: WidthModel,
                 strategy: Strategy, dose: str, carried: bool, last: bool, out: HerbResult,
-                on_step: Callable[[str, PacketResult], None] = lambda step, result: None) -> tuple[PacketResult, bool]:
+                on_step: Callable[[str, PacketResult], None] = lambda step, result: None,
+                prefetched: Grasp | None = None) -> tuple[PacketResult, bool]:
     """Fill one packet from the open drawer. `carried`: the claw holds what it took back from the
-    previous packet's pan, which goes onto this pan first. On the `last` packet the excess the
-    claw takes back goes home to the drawer. Returns the packet's result and whether the claw now
+    previous packet's pan, which goes onto this pan first; `prefetched`: the claw holds this
+    packet's first portion (`prefetch`), weighed as its first grasp. On the `last` packet the
+    excess the claw takes back goes home to the drawer. Returns the packet's result and whether the claw now
     carries herbs to the next packet. The result is appended to `out.packets` before the first
     step and kept current, so after a failure it says the grasps made and the last pan reading.
     A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS). For progress reports,
     `on_step(step, result)` is called before each grasp ("grasp") and removal ("remove") and
     after each weighing ("weighed")."""
+    if carried and prefetched is not None:
+        raise ValueError("the claw cannot carry herbs back from a pan and hold a new portion at once")
     result = PacketResult(packet, target_g, 0.0, 0, 0, cell.now(), 0.0, False)
     out.packets.append(result)
     if carried:
@@ -146,9 +170,11 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
     while True:
         error = result.reading_g - target_g
         result.within = abs(error) <= strategy.threshold_g
-        if result.within or result.cycles >= strategy.max_cycles:
-            break
-        if strategy.skip_futile and error < 0 and _smallest_grasp_g(model) - (-error) > -error:
+        if result.within or result.cycles >= strategy.max_cycles or \
+                (strategy.skip_futile and error < 0 and _smallest_grasp_g(model) - (-error) > -error):
+            if prefetched is not None:  # a packet that needs no grasp: the portion goes home
+                cell.return_to(drawer)
+                result.grasps += 1
             break
         if holding:  # the claw must be empty to grasp or scoop again: the excess goes home
             cell.return_to(drawer)
@@ -156,7 +182,9 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
         if error < 0:
             on_step("grasp", result)
             before = result.reading_g
-            result.reading_g = _grasp_more(cell, drawer, -error, before, model, strategy, out)
+            grasp = prefetched or _grasp(cell, drawer, -error, model, strategy, out)
+            prefetched = None
+            result.reading_g = _weigh(cell, drawer, grasp, before, model, strategy, out)
             result.grasps += 1
             on_step("weighed", result)
             gain = result.reading_g - before
@@ -184,8 +212,19 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
     return result, carried
 
 
-def _grasp_more(cell, drawer, missing_g, reading, model, strategy, out) -> float:
-    """One grasp cycle for `missing_g`: scan, grasp, place, weigh. Returns the new reading."""
+def prefetch(cell: ClawCell, drawer: str, target_g: float, model: WidthModel, strategy: Strategy,
+             out: HerbResult) -> Grasp | None:
+    """With `strategy.overlap`, once a packet's pour has begun and the claw is empty: grasp the
+    next packet's first portion (for `target_g`) while the pan pours, for `fill_packet(prefetched=)`.
+    None without the overlap. A drawer left before that packet comes takes the portion back
+    (`ClawCell.return_to`)."""
+    if not strategy.overlap:
+        return None
+    return _grasp(cell, drawer, target_g, model, strategy, out)
+
+
+def _grasp(cell, drawer, missing_g, model, strategy, out) -> Grasp:
+    """Scan and grasp for `missing_g`."""
     scan = cell.scan(drawer, model.width_for(missing_g))
     features = {"fill": scan.fill, "bed_mm": scan.bed_mm, "x_mm": scan.x, "y_mm": scan.y}
     width = model.width_for(missing_g, features)
@@ -194,12 +233,19 @@ def _grasp_more(cell, drawer, missing_g, reading, model, strategy, out) -> float
     except (FirmwareError, DeviceError) as exc:  # the firmware in process, or a driver over serial
         if exc.code != errors.GRASP_FAILED:
             raise
-        sample = GraspSample(width, 0.0, missing_g, scan.fill, scan.bed_mm)
-        _learn(model, sample, strategy, out)
+        _learn(model, GraspSample(width, 0.0, missing_g, scan.fill, scan.bed_mm), strategy, out)
+        return Grasp(scan, width, missing_g, held=False)
+    return Grasp(scan, width, missing_g)
+
+
+def _weigh(cell, drawer, grasp: Grasp, reading, model, strategy, out) -> float:
+    """Place the grasped portion on the pan and weigh it. Returns the new reading."""
+    if not grasp.held:
         return reading
     cell.place()
     new = cell.weigh(park_over=drawer if strategy.overlap else None)
-    _learn(model, GraspSample(width, new - reading, missing_g, scan.fill, scan.bed_mm), strategy, out)
+    _learn(model, GraspSample(grasp.width_mm, new - reading, grasp.missing_g, grasp.scan.fill, grasp.scan.bed_mm),
+           strategy, out)
     return new
 
 

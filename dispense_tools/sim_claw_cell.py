@@ -54,7 +54,6 @@ class SimClawCell:
         self._busy = {"arm": None, "pan": None}
         self.last_target = None  # the grasp finder's last answer, for inspection
         self._grasped: dict[str, list] = {}  # drawer -> where the claw closed since it was opened
-        self._just_grasped: tuple[str, float] | None = None  # (drawer, width) of a grasp not yet placed
         self._ahead: tuple[str, Scan, float] | None = None  # (drawer, scan, sim time vision is done)
 
     # -- firmware plumbing -------------------------------------------------------------------
@@ -153,22 +152,19 @@ class SimClawCell:
         return Scan(found.x_mm, found.y_mm, found.target.fill, found.bed_mm)
 
     def grasp(self, drawer: str, scan: Scan, width_mm: float) -> None:
-        x, y = grasp_point(scan.x, scan.y)
-        self._grasped.setdefault(drawer, []).append((x, y))
-        self._call("arm", "GRASP", drawer=drawer, x=f"{x:.1f}", y=f"{y:.1f}", width=f"{width_mm:.1f}",
-                   **self._path())
-        self._just_grasped = (drawer, width_mm)
-
-    def place(self) -> None:
         """With `scan_ahead`, the claw leaves the drawer by the scan pose and the camera takes the
         next grasp's image there: nothing touches the bed again before that grasp (unless herbs
         are put back, which discards the image), so the vision's compute runs while the claw
         carries its load to the pan, and a grasp for fewer grams takes the middle of the same
         ROI (the ROI is the footprint of the grasp just made)."""
-        if self.motion.scan_ahead and self._just_grasped is not None:
-            drawer, width = self._just_grasped
-            self._ahead = (drawer, self._capture(drawer, width), self.fw.sim_time + VISION_S)
-        self._just_grasped = None
+        x, y = grasp_point(scan.x, scan.y)
+        self._grasped.setdefault(drawer, []).append((x, y))
+        self._call("arm", "GRASP", drawer=drawer, x=f"{x:.1f}", y=f"{y:.1f}", width=f"{width_mm:.1f}",
+                   **self._path())
+        if self.motion.scan_ahead:
+            self._ahead = (drawer, self._capture(drawer, width_mm), self.fw.sim_time + VISION_S)
+
+    def place(self) -> None:
         self._call("arm", "PLACE", **self._path())
 
     def weigh(self, park_over: str | None = None) -> float:

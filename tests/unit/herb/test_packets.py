@@ -206,6 +206,36 @@ def test_a_herb_whose_next_packet_never_comes_is_put_away_between_goals(cell):
     assert filler.herb is None and filler.stranded == {} and logged == [] and stored == [CODE]
 
 
+def test_ours_grasps_the_next_packets_portion_while_the_pan_pours(cell):
+    filler, driver, _, _ = cell
+    first = filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event())
+    assert first.error_code == 0 and abs(first.measured_g - 9.4) <= 0.8, first.error_msg
+    assert driver.status().holding > 0  # packet 1's first portion, grasped during packet 0's pour
+    last = filler.fill(request(1, method="ours", threshold_g=0.8), threading.Event())
+    assert last.error_code == 0 and abs(last.measured_g - 9.4) <= 0.8 and last.grasps >= 1, last.error_msg
+    assert_safe(driver)
+
+
+def test_a_failed_grasp_ahead_leaves_the_poured_packet_as_it_is(cell):
+    filler, driver, _, logged = cell
+    grasp = driver.grasp
+    calls = []
+
+    def stalls_after_the_first(*args, **kwargs):
+        calls.append(args)
+        if len(calls) > 1 and driver.status().open == "d0" and filler.herb.result.packets[-1].finished:
+            raise DeviceError(errors.STALL, "stall", command="GRASP")
+        return grasp(*args, **kwargs)
+    driver.grasp = stalls_after_the_first
+    first = filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event())
+    assert first.error_code == 0 and first.poured, first.error_msg
+    assert [level for level, text in logged if "grasped while packet 0 pours, failed" in text] == ["warning"]
+    driver.grasp = grasp
+    last = filler.fill(request(1, method="ours", threshold_g=0.8), threading.Event())
+    assert last.error_code == 0 and last.grasps >= 1, last.error_msg
+    assert_safe(driver)
+
+
 def test_a_herb_put_away_whose_claw_cannot_let_go_stops_the_cell(cell):
     filler, driver, _, logged = cell
     assert filler.fill(request(0), threading.Event()).error_code == 0

@@ -2,7 +2,7 @@
 import pytest
 
 from claw_cell_node import calibration as cal
-from claw_cell_node.retrieval import OURS, PAPER, HerbResult, Scan, dispense_herb, fill_packet
+from claw_cell_node.retrieval import OURS, PAPER, HerbResult, Scan, dispense_herb, fill_packet, prefetch
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
 
@@ -69,6 +69,9 @@ class ScriptedCell:
         self._step("return")
         self.drawer_back += self.claw
         self.claw = 0.0
+
+    def settle_all(self):
+        pass  # every step above ends before it returns
 
 
 MODEL = cal.LeastSquares(5.0, 10.0)  # w = 5 g + 10
@@ -142,6 +145,62 @@ def test_fill_packet_one_goal_at_a_time_like_the_node():
     second, carried = fill_packet(cell, "d0", 9.0, 1, MODEL, PAPER, "x", carried, True, out)
     assert not carried and second.grasps == 1 and out.packets == [first, second]
     assert cell.packets == {0: pytest.approx(9.0), 1: pytest.approx(9.0)}
+
+
+def test_ours_grasps_the_next_packets_portion_while_the_pan_pours():
+    cell = ScriptedCell([9.2, 8.9])
+    out = HerbResult("d0")
+    first, carried = fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", False, False, out)
+    held = prefetch(cell, "d0", 9.0, MODEL, OURS, out)
+    assert names(cell)[-3:] == ["pour", "scan", "grasp"] and cell.claw == 8.9 and held.width_mm == 55.0
+    n = len(cell.log)
+    second, _ = fill_packet(cell, "d0", 9.0, 1, MODEL, OURS, "x", carried, True, out, prefetched=held)
+    # The packet starts by weighing the portion the claw holds: no scan or grasp before it.
+    assert names(cell)[n:] == ["place", "weigh", "pour"]
+    assert second.grasps == 1 and cell.packets == {0: 9.2, 1: 8.9}
+
+
+def test_dispense_herb_prefetches_for_ours_only_while_the_claw_is_empty():
+    cell = ScriptedCell([12.5, 5.5, 9.0])
+    dispense_herb(cell, "d0", 9.0, [0, 1, 2], MODEL, OURS)
+    # Packet 0 was heavy: the claw carries 3.5 g to packet 1's pan, so nothing is grasped ahead
+    # of it; packet 1 ended with an empty claw, so packet 2's portion is grasped after its pour.
+    after_0 = names(cell)[names(cell).index("pour") + 1:]
+    assert after_0[:2] == ["place", "weigh"]
+    after_1 = cell.log[cell.log.index(("pour", 1)) + 1:]
+    assert [e[0] for e in after_1[:4]] == ["scan", "grasp", "place", "weigh"]
+    assert cell.packets == {0: pytest.approx(9.0), 1: pytest.approx(9.0), 2: pytest.approx(9.0)}
+
+
+def test_the_paper_grasps_nothing_ahead():
+    cell = ScriptedCell([9.0])
+    assert prefetch(cell, "d0", 9.0, MODEL, PAPER, HerbResult("d0")) is None and cell.log == []
+
+
+def test_a_prefetched_grasp_that_came_up_empty_is_a_grasp_of_the_packet():
+    cell = ScriptedCell([0, 9.0])
+    out = HerbResult("d0")
+    held = prefetch(cell, "d0", 9.0, MODEL, OURS, out)
+    assert not held.held and len(out.samples) == 1  # learnt from: the width brought up nothing
+    packet, _ = fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", False, True, out, prefetched=held)
+    assert packet.grasps == 2 and cell.packets == {0: 9.0}
+
+
+def test_a_packet_that_needs_no_grasp_sends_the_prefetched_portion_home():
+    ours = cal.AdaptiveWidth().fit([cal.GraspSample(w, w / 4) for w in range(10, 110, 10)])
+    cell = ScriptedCell([2.5])
+    out = HerbResult("d0")
+    held = prefetch(cell, "d0", 9.0, ours, OURS, out)
+    # A target under what the narrowest grasp brings: ours pours nothing rather than overshoot.
+    packet, _ = fill_packet(cell, "d0", 0.9, 0, ours, OURS, "x", False, True, out, prefetched=held)
+    assert names(cell)[-2:] == ["return", "pour"] and cell.drawer_back == 2.5 and packet.grasps == 1
+
+
+def test_the_claw_cannot_carry_herbs_back_and_hold_a_new_portion():
+    cell = ScriptedCell([9.0])
+    held = prefetch(cell, "d0", 9.0, MODEL, OURS, HerbResult("d0"))
+    with pytest.raises(ValueError):
+        fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", True, True, HerbResult("d0"), prefetched=held)
 
 
 def test_the_model_sees_the_scanned_grasp_point():
