@@ -160,6 +160,20 @@ class DriverClawCell:
         self._ahead = None
         self._call("arm", lambda: self.driver.close_drawer(drawer, path=self._path()))
 
+    def leave_drawer(self, drawer: str, put_back: bool) -> None:
+        """After a herb's last packet: put back what the claw holds (`put_back`) and close the
+        drawer, the arm working while the caller goes on (the pan pouring that packet meanwhile);
+        `settle_all` waits for it and raises what it met."""
+        self._ahead = None
+
+        def run():
+            if put_back:
+                self.driver.return_to_drawer(drawer, path=self._path())
+            return self.driver.close_drawer(drawer, path=self._path())
+        self.groups["arm"].finish()
+        self._check_cancel()
+        self.groups["arm"].start(run)
+
     def scan(self, drawer: str, width_mm: float) -> Scan:
         if self._ahead is not None and self._ahead[0] == drawer:
             scan, self._ahead = self._ahead[1], None

@@ -165,23 +165,25 @@ class PacketFiller:
             prefetched, herb.prefetched = herb.prefetched, None
             packet, herb.carried = fill_packet(
                 cell, herb.drawer, req.target_g, req.packet_index, model, strategy, req.dose_id, herb.carried,
-                req.last_packet, herb.result,
-                on_step=lambda step, r: feedback(STEP_PHASES[step], r.grasps, r.reading_g), prefetched=prefetched)
-            if not (req.last_packet or herb.carried):
-                herb.prefetched = self._prefetch(herb, req, model, strategy)
-            # The pour first: once it has ended the packet holds what was weighed, whatever the
-            # arm's moves beside it (a park, the next portion's grasp) may still fail with.
-            cell.settle("pan")
-            out.poured = True
-            out.measured_g = packet.reading_g
-            out.grasps = packet.grasps
-            cell.settle_all()
+                herb.result, on_step=lambda step, r: feedback(STEP_PHASES[step], r.grasps, r.reading_g),
+                prefetched=prefetched)
+            try:  # while the pan pours: the next packet's first portion, or the drawer put away
+                if req.last_packet:
+                    cell.leave_drawer(herb.drawer, put_back=herb.carried)
+                elif not herb.carried:
+                    herb.prefetched = self._prefetch(herb, req, model, strategy)
+            finally:
+                # The pour first: once it has ended the packet holds what was weighed, whatever the
+                # arm beside it (a park, the next portion's grasp, the drawer's close) fails with.
+                cell.settle("pan")
+                out.poured = True
+                out.measured_g = packet.reading_g
+                out.grasps = packet.grasps
             feedback(PHASE_POURING, packet.grasps, packet.reading_g)
             if req.last_packet:
                 feedback(PHASE_CLOSING_DRAWER, packet.grasps, packet.reading_g)
-                if herb.carried:
-                    cell.return_to(herb.drawer)
-                cell.close_drawer(herb.drawer)
+            cell.settle_all()
+            if req.last_packet:
                 self.herb = None
                 self._store(herb)
         except (DeviceError, FirmwareError) as exc:

@@ -4,16 +4,16 @@ driver-like interface (`ClawCell`).
 For each packet: e = W_r - W_t on the pan. Within the threshold: pour into the packet. Too
 light: grasp again with the width the model gives for the missing grams. Too heavy: the claw
 takes back from the pan a quantity proportional to the excess, and carries it to the next
-packet's pan (on the last packet it goes back to the drawer). A "grasp" below is one claw cycle,
-from the drawer or from the pan.
+packet's pan (after the last packet it goes back to the drawer). A "grasp" below is one claw
+cycle, from the drawer or from the pan.
 
 `PAPER` is the loop as the paper runs it (+-2 g). `OURS` keeps the same decisions and the same
 claw mechanism but (a) updates the width model after every grasp from the pan readings, (b)
 accepts at +-0.8 g, and pours a light packet rather than grasp when even the narrowest opening
 is expected to overshoot by more than the packet is short, (c) lets the pan settle while the arm
 travels back over the drawer (`weigh(park_over=...)`), and (d) pours while the arm fetches the
-next portion (`pour(wait=False)`): once a packet's pour has begun, the claw grasps the next
-packet's first portion (`prefetch`), which that packet then weighs first. (c) and (d) only
+next portion or closes the drawer (`pour(wait=False)`): once a packet's pour has begun, the claw
+grasps the next packet's first portion (`prefetch`), which that packet then weighs first. (c) and (d) only
 overlap the pan with the arm: the claw still opens over an idle, level pan (the firmware
 enforces it). How the host moves the platform and
 where it grasps (blended paths, scan height, which ROI) belong to the `ClawCell` implementation.
@@ -126,36 +126,42 @@ def dispense_herb(cell: ClawCell, drawer: str, target_g: float, packets: list[in
         carried = False  # the claw holds herbs taken back from the previous pan
         ahead = None  # the claw holds the next packet's first portion
         for n, packet in enumerate(packets):
-            last = n == len(packets) - 1
-            _, carried = fill_packet(cell, drawer, target_g, packet, model, strategy, dose, carried, last, out,
+            _, carried = fill_packet(cell, drawer, target_g, packet, model, strategy, dose, carried, out,
                                      prefetched=ahead)
-            ahead = prefetch(cell, drawer, target_g, model, strategy, out) if not (last or carried) else None
+            if n == len(packets) - 1:
+                break
+            ahead = prefetch(cell, drawer, target_g, model, strategy, out) if not carried else None
             # A packet ends once its pour has, as the claw cell node's goal does (its result says
             # the packet holds the herbs): beyond the prefetched grasp, the next waits for it.
             cell.settle_all()
+        # The last packet's excess goes home and the drawer closes while the pan pours.
+        if carried:
+            cell.return_to(drawer)
     except BaseException:
         # A drawer left open blocks the arm; the packet's failure, not the close's, is the news.
         with contextlib.suppress(Exception):
             cell.close_drawer(drawer)
         raise
     cell.close_drawer(drawer)
+    cell.settle_all()
     out.finished = cell.now()
     return out
 
 
 def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model: WidthModel,
-                strategy: Strategy, dose: str, carried: bool, last: bool, out: HerbResult,
+                strategy: Strategy, dose: str, carried: bool, out: HerbResult,
                 on_step: Callable[[str, PacketResult], None] = lambda step, result: None,
                 prefetched: Grasp | None = None) -> tuple[PacketResult, bool]:
     """Fill one packet from the open drawer. `carried`: the claw holds what it took back from the
     previous packet's pan, which goes onto this pan first; `prefetched`: the claw holds this
-    packet's first portion (`prefetch`), weighed as its first grasp. On the `last` packet the
-    excess the claw takes back goes home to the drawer. Returns the packet's result and whether the claw now
-    carries herbs to the next packet. The result is appended to `out.packets` before the first
-    step and kept current, so after a failure it says the grasps made and the last pan reading.
-    A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS). For progress reports,
-    `on_step(step, result)` is called before each grasp ("grasp") and removal ("remove") and
-    after each weighing ("weighed")."""
+    packet's first portion (`prefetch`), weighed as its first grasp. With `strategy.overlap` the
+    pour is still running on return (`ClawCell.settle_all` waits for it). Returns the packet's
+    result and whether the claw holds herbs taken back from its pan, for the next packet's pan or,
+    after the last, the drawer (`ClawCell.return_to`). The result is appended to `out.packets`
+    before the first step and kept current, so after a failure it says the grasps made and the
+    last pan reading. A drawer that runs dry raises DeviceError EMPTY (see SCANT_GRASPS). For
+    progress reports, `on_step(step, result)` is called before each grasp ("grasp") and removal
+    ("remove") and after each weighing ("weighed")."""
     if carried and prefetched is not None:
         raise ValueError("the claw cannot carry herbs back from a pan and hold a new portion at once")
     result = PacketResult(packet, target_g, 0.0, 0, 0, cell.now(), 0.0, False)
@@ -202,14 +208,9 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
             result.reading_g = cell.weigh()
             result.removals += 1
             on_step("weighed", result)
-    # Keep the last packet's excess for the drawer, an earlier packet's for the next pan.
-    cell.pour(packet, dose, wait=not (strategy.overlap and not last))
-    carried = holding
-    if carried and last:
-        cell.return_to(drawer)
-        carried = False
+    cell.pour(packet, dose, wait=not strategy.overlap)
     result.finished = cell.now()
-    return result, carried
+    return result, holding
 
 
 def prefetch(cell: ClawCell, drawer: str, target_g: float, model: WidthModel, strategy: Strategy,

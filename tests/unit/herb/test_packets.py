@@ -236,6 +236,36 @@ def test_a_failed_grasp_ahead_leaves_the_poured_packet_as_it_is(cell):
     assert_safe(driver)
 
 
+def test_ours_closes_the_drawer_while_the_last_packet_pours(cell, monkeypatch):
+    filler, driver, _, _ = cell
+    order = []
+    leave, settle = DriverClawCell.leave_drawer, DriverClawCell.settle
+    monkeypatch.setattr(DriverClawCell, "leave_drawer",
+                        lambda self, *a, **k: (order.append("leave"), leave(self, *a, **k)))
+    monkeypatch.setattr(DriverClawCell, "settle", lambda self, group: (order.append(group), settle(self, group)))
+    for n in (0, 1):
+        assert filler.fill(request(n, method="ours", threshold_g=0.8), threading.Event()).error_code == 0
+    assert order == ["pan", "leave", "pan"]
+    assert_safe(driver)
+
+
+def test_a_drawer_that_will_not_close_after_the_last_pour_records_what_the_packet_holds(cell):
+    filler, driver, _, _ = cell
+    close = driver.close_drawer
+    refusals = []
+
+    def jammed_once(drawer, **kwargs):
+        if not refusals:
+            refusals.append(drawer)
+            raise DeviceError(errors.STALL, "stall", command="CLOSE")
+        return close(drawer, **kwargs)
+    driver.close_drawer = jammed_once
+    first = filler.fill(request(0, last_packet=True, method="ours", threshold_g=0.8), threading.Event())
+    assert first.error_code == errors.STALL and first.poured and refusals == ["d0"]
+    assert f"packet 0 holds the {first.measured_g:.1f} g weighed for it" in first.error_msg
+    assert_safe(driver)  # made safe: closed on the second try
+
+
 def test_a_herb_put_away_whose_claw_cannot_let_go_stops_the_cell(cell):
     filler, driver, _, logged = cell
     assert filler.fill(request(0), threading.Event()).error_code == 0

@@ -19,6 +19,7 @@ class ScriptedCell:
         self.drawer_back = 0.0
         self.packets = {}
         self.log = []
+        self.pours_waited = []
         self.t = 0.0
 
     def now(self):
@@ -62,6 +63,7 @@ class ScriptedCell:
 
     def pour(self, packet, dose, wait=True):
         self._step("pour", packet)
+        self.pours_waited.append(wait)
         self.packets[packet] = self.pan
         self.pan = 0.0
 
@@ -140,9 +142,9 @@ def test_paper_strategy_does_not_change_its_equation():
 def test_fill_packet_one_goal_at_a_time_like_the_node():
     cell = ScriptedCell([12.5, 5.5])
     out = HerbResult("d0")
-    first, carried = fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, False, out)
+    first, carried = fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, out)
     assert carried and first.removals == 1
-    second, carried = fill_packet(cell, "d0", 9.0, 1, MODEL, PAPER, "x", carried, True, out)
+    second, carried = fill_packet(cell, "d0", 9.0, 1, MODEL, PAPER, "x", carried, out)
     assert not carried and second.grasps == 1 and out.packets == [first, second]
     assert cell.packets == {0: pytest.approx(9.0), 1: pytest.approx(9.0)}
 
@@ -150,11 +152,11 @@ def test_fill_packet_one_goal_at_a_time_like_the_node():
 def test_ours_grasps_the_next_packets_portion_while_the_pan_pours():
     cell = ScriptedCell([9.2, 8.9])
     out = HerbResult("d0")
-    first, carried = fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", False, False, out)
+    first, carried = fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", False, out)
     held = prefetch(cell, "d0", 9.0, MODEL, OURS, out)
     assert names(cell)[-3:] == ["pour", "scan", "grasp"] and cell.claw == 8.9 and held.width_mm == 55.0
     n = len(cell.log)
-    second, _ = fill_packet(cell, "d0", 9.0, 1, MODEL, OURS, "x", carried, True, out, prefetched=held)
+    second, _ = fill_packet(cell, "d0", 9.0, 1, MODEL, OURS, "x", carried, out, prefetched=held)
     # The packet starts by weighing the portion the claw holds: no scan or grasp before it.
     assert names(cell)[n:] == ["place", "weigh", "pour"]
     assert second.grasps == 1 and cell.packets == {0: 9.2, 1: 8.9}
@@ -172,6 +174,16 @@ def test_dispense_herb_prefetches_for_ours_only_while_the_claw_is_empty():
     assert cell.packets == {0: pytest.approx(9.0), 1: pytest.approx(9.0), 2: pytest.approx(9.0)}
 
 
+def test_ours_puts_the_last_excess_back_and_closes_the_drawer_while_the_pan_pours():
+    cell = ScriptedCell([9.0, 12.5])
+    dispense_herb(cell, "d0", 9.0, [0, 1], MODEL, OURS)
+    assert names(cell)[-3:] == ["pour", "return", "close"] and cell.drawer_back == pytest.approx(3.5)
+    assert cell.pours_waited == [False, False]
+    cell = ScriptedCell([9.0, 12.5])
+    dispense_herb(cell, "d0", 9.0, [0, 1], MODEL, PAPER)
+    assert names(cell)[-3:] == ["pour", "return", "close"] and cell.pours_waited == [True, True]
+
+
 def test_the_paper_grasps_nothing_ahead():
     cell = ScriptedCell([9.0])
     assert prefetch(cell, "d0", 9.0, MODEL, PAPER, HerbResult("d0")) is None and cell.log == []
@@ -182,7 +194,7 @@ def test_a_prefetched_grasp_that_came_up_empty_is_a_grasp_of_the_packet():
     out = HerbResult("d0")
     held = prefetch(cell, "d0", 9.0, MODEL, OURS, out)
     assert not held.held and len(out.samples) == 1  # learnt from: the width brought up nothing
-    packet, _ = fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", False, True, out, prefetched=held)
+    packet, _ = fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", False, out, prefetched=held)
     assert packet.grasps == 2 and cell.packets == {0: 9.0}
 
 
@@ -192,7 +204,7 @@ def test_a_packet_that_needs_no_grasp_sends_the_prefetched_portion_home():
     out = HerbResult("d0")
     held = prefetch(cell, "d0", 9.0, ours, OURS, out)
     # A target under what the narrowest grasp brings: ours pours nothing rather than overshoot.
-    packet, _ = fill_packet(cell, "d0", 0.9, 0, ours, OURS, "x", False, True, out, prefetched=held)
+    packet, _ = fill_packet(cell, "d0", 0.9, 0, ours, OURS, "x", False, out, prefetched=held)
     assert names(cell)[-2:] == ["return", "pour"] and cell.drawer_back == 2.5 and packet.grasps == 1
 
 
@@ -200,7 +212,7 @@ def test_the_claw_cannot_carry_herbs_back_and_hold_a_new_portion():
     cell = ScriptedCell([9.0])
     held = prefetch(cell, "d0", 9.0, MODEL, OURS, HerbResult("d0"))
     with pytest.raises(ValueError):
-        fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", True, True, HerbResult("d0"), prefetched=held)
+        fill_packet(cell, "d0", 9.0, 0, MODEL, OURS, "x", True, HerbResult("d0"), prefetched=held)
 
 
 def test_the_model_sees_the_scanned_grasp_point():
@@ -257,7 +269,7 @@ def test_grasps_that_bring_up_next_to_nothing_end_the_packet_as_an_empty_drawer(
     cell = ScriptedCell([0.4, 0, 0.3])
     out = HerbResult("d0")
     with pytest.raises(DeviceError) as raised:
-        fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, False, out)
+        fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, out)
     assert raised.value.code == errors.EMPTY and "d0 yields next to nothing" in str(raised.value)
     assert "pour" not in names(cell)  # not poured short as if dispensed
     (packet,) = out.packets  # what it had come to, for the record
@@ -281,5 +293,5 @@ def test_a_failure_mid_packet_leaves_the_grasps_made_and_the_last_reading():
     cell.scan = second_scan_fails
     out = HerbResult("d0")
     with pytest.raises(DeviceError):
-        fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, False, out)
+        fill_packet(cell, "d0", 9.0, 0, MODEL, PAPER, "x", False, out)
     assert (out.packets[0].grasps, out.packets[0].reading_g) == (1, 5.0)
