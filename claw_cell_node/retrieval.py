@@ -13,10 +13,10 @@ accepts at +-0.8 g, and pours a light packet rather than grasp when even the nar
 is expected to overshoot by more than the packet is short, (c) lets the pan settle while the arm
 travels back over the drawer (`weigh(park_over=...)`), and (d) pours while the arm fetches the
 next portion or closes the drawer (`pour(wait=False)`): once a packet's pour has begun, the claw
-grasps the next packet's first portion (`prefetch`), which that packet then weighs first. (c) and (d) only
-overlap the pan with the arm: the claw still opens over an idle, level pan (the firmware
-enforces it). How the host moves the platform and
-where it grasps (blended paths, scan height, which ROI) belong to the `ClawCell` implementation.
+grasps the next packet's first portion (`prefetch`), which that packet then weighs first. (c)
+and (d) only overlap the pan with the arm: the claw still opens over an idle, level pan (the
+firmware enforces it). How the host moves the platform and where it grasps (blended paths, scan
+height, which ROI) belong to the `ClawCell` implementation.
 """
 import contextlib
 from dataclasses import dataclass, field
@@ -188,7 +188,7 @@ def fill_packet(cell: ClawCell, drawer: str, target_g: float, packet: int, model
         if error < 0:
             on_step("grasp", result)
             before = result.reading_g
-            grasp = prefetched or _grasp(cell, drawer, -error, model, strategy, out)
+            grasp = prefetched if prefetched is not None else _grasp(cell, drawer, -error, model, strategy, out)
             prefetched = None
             result.reading_g = _weigh(cell, drawer, grasp, before, model, strategy, out)
             result.grasps += 1
