@@ -20,7 +20,7 @@ the packet holds), and the benchmark runs that same sequence (retrieval.dispense
 used to start the next packet's grasp only then, where this benchmark let it run beside the pour:
 on seeds 101-110 the node's sequence took 14.7 simulated s per claw cycle, this benchmark's 13.0.
 Now ours grasps the next packet's first portion while the pan pours (retrieval.prefetch), in the
-node as here: 13.3 s per cycle, about 80 s less an order for the node than before and 0.3 s per
+node as here: 13.3 s per cycle, about 80 s less an order for the node than before and 0.4 s per
 cycle more than the benchmark used to count. And after a herb's last packet the arm puts back
 what the claw holds and closes the drawer while the pan pours: on seeds 101-112, 776 s an order
 before that and 756 s after, at 1.94-1.95 grasps per packet and 0.39-0.40 g average error.
