@@ -24,6 +24,10 @@ node as here: 13.3 s per cycle, about 80 s less an order for the node than befor
 cycle more than the benchmark used to count. And after a herb's last packet the arm puts back
 what the claw holds and closes the drawer while the pan pours: on seeds 101-112, 776 s an order
 before that and 756 s after, at 1.94-1.95 grasps per packet and 0.39-0.40 g average error.
+Tried and not kept: the excess the claw took back from a pan sent home while the pan pours, so
+that the next packet's first portion is grasped meanwhile, instead of carried to that packet's
+pan (Fig. 5): on the same seeds 755.9 s against 755.7 s, at 2.003 against 1.950 grasps and
+0.386 against 0.393 g; the put-back discards the image taken ahead, and the grasp then waits.
 
 A threshold sweep gives each side's error-versus-grasps curve; a fit of execution time against
 grasps gives the time budget. Beside the per-herb errors, each side's error of whole packets: all
