@@ -104,10 +104,14 @@ class DriverClawCell:
     def _path(self) -> str:
         return "blend" if self.motion.blend else "seq"
 
-    def _call(self, group: str, fn):
+    def _start(self, group: str, fn) -> None:
+        """Run fn as the group's next command, once its last one has ended, unless cancelled."""
         self.groups[group].finish()
         self._check_cancel()
         self.groups[group].start(fn)
+
+    def _call(self, group: str, fn):
+        self._start(group, fn)
         return self.groups[group].finish()
 
     def _check_cancel(self) -> None:
@@ -142,9 +146,7 @@ class DriverClawCell:
     def _go_scan(self, drawer: str, wait: bool = True, xyz=None) -> None:
         scan_xyz, joints = self._scan_pose(drawer)
         xyz = scan_xyz if xyz is None else xyz
-        self.groups["arm"].finish()
-        self._check_cancel()
-        self.groups["arm"].start(lambda: self.driver.move(*xyz, joints=tuple(joints), path=self._path()))
+        self._start("arm", lambda: self.driver.move(*xyz, joints=tuple(joints), path=self._path()))
         if wait:
             self.groups["arm"].finish()
 
@@ -170,9 +172,7 @@ class DriverClawCell:
             if put_back:
                 self.driver.return_to_drawer(drawer, path=self._path())
             return self.driver.close_drawer(drawer, path=self._path())
-        self.groups["arm"].finish()
-        self._check_cancel()
-        self.groups["arm"].start(run)
+        self._start("arm", run)
 
     def scan(self, drawer: str, width_mm: float) -> Scan:
         if self._ahead is not None and self._ahead[0] == drawer:
@@ -206,9 +206,7 @@ class DriverClawCell:
         self._call("arm", lambda: self.driver.place(path=self._path()))
 
     def weigh(self, park_over: str | None = None) -> float:
-        self.groups["pan"].finish()
-        self._check_cancel()
-        self.groups["pan"].start(self.driver.weigh)
+        self._start("pan", self.driver.weigh)
         if park_over is not None:
             ahead = self._ahead[1] if self._ahead is not None and self._ahead[0] == park_over else None
             xyz = park_point(kin.DrawerSlot(self.slots[park_over]), ahead, self._scan_pose(park_over)[0],
@@ -220,9 +218,7 @@ class DriverClawCell:
         return self._call("arm", lambda: self.driver.remove(round(grams, 2), path=self._path())).held > 0
 
     def pour(self, packet: int, dose: str, wait: bool = True) -> None:
-        self.groups["pan"].finish()
-        self._check_cancel()
-        self.groups["pan"].start(lambda: self.driver.pour(packet, dose or "-"))
+        self._start("pan", lambda: self.driver.pour(packet, dose or "-"))
         if wait:
             self.groups["pan"].finish()
 
