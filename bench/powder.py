@@ -73,6 +73,20 @@ shipped. Reference powder:
   seeds 3-6: 0.383 g/s at max 0.193 g, 1 over.
 - Threshold 0.25 g, reserve 0.10-0.15 g: 0.392-0.400 g/s at max 0.12-0.14 g.
 The blind burst's scatter is what the rate costs again.
+
+Also tried and not kept: keeping the pipe sliding after the fine feed's stop (the element creeping
+at 2 Hz, so that what is in flight lands in full instead of a random part of it), and with it a
+make-up at 100 Hz, stopped by the steps counted in flight times grams per step learned per powder:
+- Creep alone, fine feed at 25 Hz: 0.391-0.395 g/s at max 0.150-0.166 g, 3-4 of 72 doses over
+  0.10 g (seeds 11, 0, 1, 2); at 50 Hz, 0.436 g/s at max 0.28-0.35 g, 10-11 over.
+- The 100 Hz make-up, fine_g 0.15: 0.402-0.409 g/s with 5-10 of 144 doses over (seeds 0-6 and 11);
+  fine_g 0.30: none over (max 0.097 g) but 0.368-0.379 g/s at 0.8 top-ups a dose. The shipped
+  controller on those 144 doses: 0.382 g/s, 1 over.
+The shipped controller learns a lead (the bend after the cut) of 1.9 s on average against the pipe's
+1.7 s, so at a cut made on a measured landing rate its in-flight estimate is 0.15 g high (sd 0.14 g
+against the sim's truth): a margin it does not name. The make-up's shorter fine phase learned 1.65 s,
+unbiased (sd 0.09 g), so the margin had to be named instead, and waiting for a sliding pipe to land
+in full (its transit, then the gate) costs about what the faster make-up saves.
 """
 import argparse
 import math
