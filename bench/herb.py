@@ -42,6 +42,11 @@ the drawer at the grasp point that ours did not predict and the chance draw. Two
 say what a width model of what the cell observes can win: ours' error at as many grasps as the
 refinement makes (interpolated on ours' sweep), and how much that state at one grasp tells of it
 at the next grasp in the same drawer (a correlation; near zero means no history learns it).
+Two more bounds tell ours one part of that state each (`PartialOracle`) and run it at ours'
+threshold: the packing under the jaws (which no camera sees; the most a model of the grasp history
+could learn of it) and what the pieces earlier grasps pushed aside take off a grasp (the most a
+model of where the claw closed before could learn). What neither part wins, only the rest of the
+state could: which pieces, of what mass, lie in the layer the jaws close on.
 
 Ours' width model has no constant term (claw_cell_node/calibration.py): with one, fitted at the
 40-115 mm of §3.1, it expected 0.6-1.0 g too much of a top-up under 30 mm, and light packets were
@@ -106,6 +111,7 @@ TARGET_OURS_ERROR_G = 0.5  # project target: average error per herb
 PAPER_SWEEP_G = (0.5, 1.0, 1.5, 2.0)
 OURS_SWEEP_G = (0.6, 0.8, 1.0, 1.5, 2.0)
 ORACLE_SWEEP_G = (0.6, 1.0)
+BOUNDS = ("oracle", "ours_knowing_packing", "ours_knowing_pushed")  # sides that read simulation truth
 
 SIDES = {
     # name: (model key in the calibration experiment, loop strategy, host motion)
@@ -115,7 +121,12 @@ SIDES = {
     "paper_with_our_motion": ("refinement", replace(PAPER, overlap=True), OUR_MOTION),
     # Simulation truth in our loop and motion: the bound (see OracleWidth).
     "oracle": ("oracle", OURS, OUR_MOTION),
+    # Ours told one part of that truth (see PartialOracle): what learning that part could win at most.
+    "ours_knowing_packing": ("packing", OURS, OUR_MOTION),
+    "ours_knowing_pushed": ("pushed", OURS, OUR_MOTION),
 }
+PARTIAL_TRUTHS = {"packing": "the drawer's packing under the jaws",
+                  "pushed": "which pieces earlier grasps pushed aside"}
 # The truth costs a pass over every piece of the drawer per width: a coarse grid.
 ORACLE_WIDTHS_MM = np.arange(W_MIN_MM, W_MAX_MM + 1.0, 2.5)
 
@@ -159,6 +170,59 @@ class OracleWidth(WidthModel):
 
     def params(self):
         return {}
+
+
+class PartialOracle(WidthModel):
+    """Ours told one part of the simulation's truth at the scanned point, a bound and not an
+    algorithm: its grams curve times what that part does to a grasp there, and its updates with
+    the grams divided by it (so that it learns only what it was not told). `truth` "packing": the
+    local bulk density under the jaws (`Drawer.packing_over`), which no camera sees and a model of
+    the grasp history could at best learn; "pushed": what the pieces earlier grasps pushed aside
+    take off the grasp (`Drawer.expected_grasp` with and without them), which a model of where
+    the claw closed before could at best learn."""
+
+    method = "ours"
+
+    def __init__(self, model: WidthModel, drawer: Drawer, truth: str):
+        super().__init__()
+        self.model, self.drawer, self.truth = model, drawer, truth
+        self._told = None  # (width, factor) last given for a scanned point
+
+    def fit(self, samples):
+        return self
+
+    def _factor(self, point, width) -> float:
+        if self.truth == "packing":
+            return self.drawer.packing_over(*point, width)
+        mean, _ = self.drawer.expected_grasp(*point, width)
+        unpushed, _ = self.drawer.expected_grasp(*point, width, pushed=False)
+        return mean / unpushed if unpushed > 0 else 1.0
+
+    def _curve(self, features) -> np.ndarray:
+        point = _grasp_point(features)
+        factors = np.array([self._factor(point, w) for w in ORACLE_WIDTHS_MM])
+        return self.model.predict(ORACLE_WIDTHS_MM, features) * factors
+
+    def width_for(self, grams, features=None):
+        if not features:
+            return self.model.width_for(grams)
+        width = width_on_curve(ORACLE_WIDTHS_MM, self._curve(features), grams)
+        self._told = (width, self._factor(_grasp_point(features), width))
+        return width
+
+    def predict(self, width, features=None):
+        if not features:
+            return self.model.predict(width)
+        return float(np.interp(width, ORACLE_WIDTHS_MM, self._curve(features)))
+
+    def update(self, sample):
+        super().update(sample)
+        told = self._told is not None and abs(self._told[0] - sample.width_mm) < 0.05
+        factor = self._told[1] if told and self._told[1] > 0 else 1.0
+        self.model.update(replace(sample, grams=sample.grams / factor))
+
+    def params(self):
+        return self.model.params()
 
 
 class TruthProbe(WidthModel):
@@ -208,6 +272,7 @@ def _dispense_job(job, herbs, packets) -> dict:
         for h in herbs:
             drawer = cell.fw.drawer(DRAWERS[h])
             models[h] = (OracleWidth(drawer, calibrated[h]) if key == "oracle" else
+                         PartialOracle(calibrated[h], drawer, key) if key in PARTIAL_TRUTHS else
                          TruthProbe(calibrated[h], drawer) if key == "ours" else calibrated[h])
         return models
 
@@ -221,7 +286,8 @@ def _dispense_job(job, herbs, packets) -> dict:
 def _dispense_all(experiments, herbs, seeds, packets, configs: dict) -> dict:
     """Every config {name: (model key, strategy, motion)} on every seed, the runs on all cores;
     returns {name: that config's figures over the seeds}."""
-    jobs = [(key, strategy, motion, {h: experiments[i % len(experiments)][h]["ours" if key == "oracle" else key]
+    jobs = [(key, strategy, motion, {h: experiments[i % len(experiments)][h]
+                                     ["ours" if key == "oracle" or key in PARTIAL_TRUTHS else key]
                                      for h in herbs}, seed)
             for key, strategy, motion in configs.values() for i, seed in enumerate(seeds)]
     runs = iter(parallel_map(functools.partial(_dispense_job, herbs=herbs, packets=packets), jobs))
@@ -256,6 +322,7 @@ def run(smoke: bool = False) -> dict:
 
     sweeps = {side: (thresholds[1:2] if smoke else thresholds) for side, thresholds in
               (("paper_refinement", PAPER_SWEEP_G), ("ours", OURS_SWEEP_G), ("oracle", ORACLE_SWEEP_G))}
+    sweeps.update({side: (OURS.threshold_g,) for side in BOUNDS if side != "oracle"})
     sides = ("paper_refinement", "ours", "paper_with_our_motion")
     # A side's own threshold is also a point of its sweep: run once, the same run.
     configs = {}
@@ -345,12 +412,12 @@ def run(smoke: bool = False) -> dict:
             r = results[(side, thr)]
             worst_herb = max(_mean(r["err"][h]) for h in herbs)
             points.append((thr, r["avg_error_g"], r["avg_grasps"], r["exec_time_s"], worst_herb))
-            tag = f"{side}.thr_{thr:g}" if side == "oracle" else f"sweep.{side}.thr_{thr:g}"
+            tag = f"{side}.thr_{thr:g}" if side in BOUNDS else f"sweep.{side}.thr_{thr:g}"
             figures[f"{tag}.avg_error_g"] = round(r["avg_error_g"], 3)
             figures[f"{tag}.worst_herb_error_g"] = round(worst_herb, 3)
             figures[f"{tag}.avg_grasps"] = round(r["avg_grasps"], 3)
             figures[f"{tag}.exec_time_s"] = round(r["exec_time_s"], 1)
-            curve_rows.append([side + (" (simulation truth)" if side == "oracle" else ""), thr,
+            curve_rows.append([side + (" (simulation truth)" if side in BOUNDS else ""), thr,
                                round(r["avg_error_g"], 3), round(worst_herb, 3), round(r["avg_grasps"], 3),
                                mmss(r["exec_time_s"])])
         fit[side] = points
@@ -374,6 +441,12 @@ def run(smoke: bool = False) -> dict:
         f"({reach[-1][1]:.3f} g avg, {reach[-1][2]:.3f} grasps, {mmss(reach[-1][3])})" if reach else
         f"no threshold reaches every herb <= {TARGET_OURS_ERROR_G} g within {budget:.3f} grasps: the target "
         f"is out of reach on this simulation"))
+
+    # What a model could win by learning one part of that state: ours told it, at ours' threshold.
+    for side in BOUNDS[1:]:
+        _, avg_error, grasps, _, worst = fit[side][0]
+        print(f"ours told {PARTIAL_TRUTHS[SIDES[side][0]]} (simulation truth, a bound): {avg_error:.3f} g avg, "
+              f"worst herb {worst:.3f} g, {grasps:.3f} grasps per packet, against ours' {figures['ours.avg_grasps']:.3f}")
 
     # Time budget: exec time ~ fixed + per-grasp x (grasps per packet x herb-packets), fitted on ours' sweep.
     herb_packets = len(herbs) * packets

@@ -309,6 +309,7 @@ class Drawer:
         if unevenness > LEVEL_UNEVENNESS:
             field_ = _smooth_field(self._packing_rng, (ny, nx), (3, 3)).ravel()
             packing = np.exp(PACKING_SIGMA * field_ - PACKING_SIGMA ** 2 / 2)
+        self._packing = packing.reshape(ny, nx)  # kept for packing_over, which only the benchmark reads
         n = len(p)
         counts = self._counts(n * heap / heap.sum(), self.rng)
         if unevenness > LEVEL_UNEVENNESS:
@@ -404,15 +405,30 @@ class Drawer:
         p_capture = np.clip(0.5 + EDGE_STEEPNESS * (share - 0.5), 0, 1) * h.wedge ** p.pushed
         return _Closing(x0, y0, w, contact, dx, dy, ex, ey, frac_x, frac_y, touched, p_capture)
 
-    def expected_grasp(self, x: float, y: float, width_mm: float) -> tuple[float, float]:
+    def expected_grasp(self, x: float, y: float, width_mm: float, pushed: bool = True) -> tuple[float, float]:
         """Simulation truth, read only (nothing moves, no random number is drawn): mean and
         standard deviation of the grams a grasp at (x, y) with `width_mm` would put on the pan,
-        over the chance draws of which touched pieces the jaws keep and which fall on the way."""
+        over the chance draws of which touched pieces the jaws keep and which fall on the way.
+        pushed=False: as if no piece had been pushed aside by an earlier grasp."""
         c = self._closing(x, y, width_mm)
         m = self.pieces.mass[c.touched]
         # A piece reaches the pan with chance p_capture (1 - drop_p), independently of the others.
         q = c.p_capture[c.touched] * (1 - self.herb.drop_p)
+        if not pushed:
+            q = q / self.herb.wedge ** self.pieces.pushed[c.touched]
         return float((m * q).sum()), float(np.sqrt((m * m * q * (1 - q)).sum()))
+
+    def packing_over(self, x: float, y: float, width_mm: float) -> float:
+        """Simulation truth, read only: the packing (local bulk density over the herb's mean,
+        PACKING_SIGMA) of the columns under the claw's footprint at (x, y), as the drawer was laid."""
+        ny, nx = self._packing.shape
+        sx, sy = DRAWER_W_MM / nx, DRAWER_L_MM / ny
+        c = self._closing(x, y, width_mm)
+        cols = (np.arange(nx) + 0.5) * sx
+        rows = (np.arange(ny) + 0.5) * sy
+        under = self._packing[np.ix_(np.abs(rows - c.y0) <= c.w / 2 + sy / 2,
+                                     np.abs(cols - c.x0) <= CLAW_BREADTH_MM / 2 + sx / 2)]
+        return float(under.mean())
 
     def grasp(self, x: float, y: float, width_mm: float) -> GraspResult:
         """Lower the open claw at (x, y) until the tips meet the bed, sink, close, lift."""

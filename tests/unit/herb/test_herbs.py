@@ -112,3 +112,35 @@ def test_expected_grasp_is_the_mean_and_spread_of_the_capture_draw(key):
     assert np.mean(got) == pytest.approx(mean, abs=3 * sd / np.sqrt(len(got)))
     assert np.std(got) == pytest.approx(sd, rel=0.2)
     assert 0 < sd < 0.2 * mean  # a draw over many pieces: far narrower than the grasp
+
+
+def test_packing_over_reads_the_density_the_drawer_was_laid_with():
+    d = _drawer("chinese_angelica", seed=5)
+    state = d.rng.bit_generator.state
+    under = [d.packing_over(x, y, 60) for x in (20, 70, 120) for y in (30, 85, 140)]
+    assert d.rng.bit_generator.state == state  # a look, not a draw
+    assert max(under) / min(under) > 1.1  # unevenly packed, as filled and handled
+    d.level()
+    assert d.packing_over(70, 85, 60) == 1.0  # raked even
+
+
+def test_a_grasp_takes_grams_in_proportion_to_the_packing_under_it():
+    packing, grams = [], []
+    for seed in range(12):
+        d = _drawer("chinese_angelica", seed)
+        for x, y in ((40, 45), (40, 125), (100, 45), (100, 125)):
+            packing.append(np.log(d.packing_over(x, y, 60)))
+            grams.append(np.log(d.expected_grasp(x, y, 60)[0]))
+    slope = np.polyfit(packing, grams, 1)[0]
+    # a layer of the jaws' depth: its grams follow the density (slope 1), the heap's height and the
+    # pieces under the jaws scattering about it
+    assert np.corrcoef(packing, grams)[0, 1] > 0.5 and 0.6 < slope < 1.3
+
+
+def test_expected_grasp_as_if_nothing_had_been_pushed_aside():
+    d = _drawer("chinese_angelica", seed=6)
+    assert d.expected_grasp(70, 85, 60, pushed=False) == d.expected_grasp(70, 85, 60)  # nothing pushed yet
+    g = d.grasp(70, 85, 60)
+    assert g.pushed > 0
+    rim = (70, 85 + 45)  # the shoved pieces lie past the jaws' edge, along the opening
+    assert d.expected_grasp(*rim, 40, pushed=False)[0] > d.expected_grasp(*rim, 40)[0]

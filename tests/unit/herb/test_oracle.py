@@ -5,7 +5,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from bench.herb import OracleWidth, TruthProbe
+from bench.herb import OracleWidth, PartialOracle, TruthProbe
 from claw_cell_node import calibration as cal
 from claw_cell_node.calibration import GraspSample
 from sim_hardware.herbs import HERBS, Drawer
@@ -54,9 +54,40 @@ def test_probe_passes_the_model_through_and_notes_the_truth_of_each_grasp():
     assert inner.history and inner.history[-1].grams == got  # the model learnt from it as ours does
 
 
+def _ours():
+    return cal.AdaptiveWidth().fit([GraspSample(w, w / 8, None, 1.0, 25.0) for w in range(30, 120, 10)])
+
+
+def test_told_the_packing_ours_scales_its_curve_by_it_and_learns_the_rest():
+    d = _drawer()
+    told = PartialOracle(_ours(), d, "packing")
+    w = told.width_for(9.0, AT)
+    factor = d.packing_over(50.0, 100.0, w)
+    assert factor != 1.0
+    assert told.predict(w, AT) == pytest.approx(_ours().predict(w, AT) * factor, rel=0.02)  # the 2.5 mm grid
+    assert told.predict(w, AT) == pytest.approx(9.0, abs=0.05)
+    assert told.width_for(9.0) == _ours().width_for(9.0)  # before the scan, ours as it is
+    told.update(GraspSample(w, 9.5, 9.0, 1.0, 25.0))
+    assert told.model.history[-1].grams == pytest.approx(9.5 / factor)
+    assert told.history[-1].grams == 9.5
+
+
+def test_told_the_pushed_pieces_ours_expects_less_on_a_craters_rim():
+    d = _drawer()
+    told = PartialOracle(_ours(), d, "pushed")
+    rim = {**AT, "y_mm": 100.0 + 40.0}
+    before = told.predict(40.0, rim)
+    assert before == pytest.approx(_ours().predict(40.0, rim), rel=0.01)  # nothing pushed yet
+    d.grasp(50.0, 100.0, 60.0)
+    factor = told._factor((50.0, 140.0), 40.0)  # the pushed pieces' share of what they would give
+    assert factor < 1.0
+    assert told.predict(40.0, rim) == pytest.approx(before * factor, rel=0.02)
+
+
 def test_only_the_benchmark_reads_the_simulations_truth():
     root = pathlib.Path(__file__).resolve().parents[3]
     for package in ("claw_cell_node", "vision_node", "master_node", "dispense_common", "dispense_tools"):
         for path in (root / package).rglob("*.py"):
             text = path.read_text()
-            assert "expected_grasp" not in text and "OracleWidth" not in text, path
+            for truth in ("expected_grasp", "packing_over", "OracleWidth", "PartialOracle"):
+                assert truth not in text, path
