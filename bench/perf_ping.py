@@ -7,7 +7,10 @@ master_node.node), so the cell's latencies can be put beside it.
 
 ping sends one ping at a time carrying its CLOCK_MONOTONIC send time; pong answers it with its
 own receive time added. ping prints one JSON object: one-way times (ping publish to pong
-callback) and round trips, in ns. The first `--warmup` exchanges are not counted.
+callback) and round trips, in ns, how many pings it sent and how many went unanswered within
+1 s. The first `--warmup` exchanges are not counted. A ping waits up to 1 s for its answer, so
+a slow pong would stretch the run to a second a ping: after `--budget-s` it stops sending, and
+`sent` says how many of `--count` it measured.
 `pong --executor multi` receives on a MultiThreadedExecutor, as the cell's device nodes and the
 master do; ping always spins a SingleThreadedExecutor.
 """
@@ -48,7 +51,7 @@ def pong(executor_kind: str) -> int:
     return 0
 
 
-def ping(count: int, gap_s: float, warmup: int, timeout_s: float) -> int:
+def ping(count: int, gap_s: float, warmup: int, timeout_s: float, budget_s: float) -> int:
     node = Node("perf_ping")
     pub = node.create_publisher(Int64MultiArray, PING, QOS)
     answers: dict[int, tuple[int, int]] = {}  # seq -> (pong receive ns, ping receive ns)
@@ -59,8 +62,12 @@ def ping(count: int, gap_s: float, warmup: int, timeout_s: float) -> int:
     deadline = time.monotonic() + timeout_s
     while (pub.get_subscription_count() < 1 or node.count_publishers(PONG) < 1) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
-    one_way, rtt, lost = [], [], 0
+    one_way, rtt, lost, pinged = [], [], 0, 0
+    stop_at = time.monotonic() + budget_s
     for seq in range(warmup + count):
+        if time.monotonic() > stop_at:
+            break
+        pinged += seq >= warmup
         sent = time.monotonic_ns()
         pub.publish(Int64MultiArray(data=[seq, sent]))
         wait_until = time.monotonic() + 1.0
@@ -73,7 +80,7 @@ def ping(count: int, gap_s: float, warmup: int, timeout_s: float) -> int:
             one_way.append(received_pong - sent)
             rtt.append(received_ping - sent)
         time.sleep(gap_s)
-    print(json.dumps({"one_way_ns": one_way, "rtt_ns": rtt, "lost": lost}), flush=True)
+    print(json.dumps({"one_way_ns": one_way, "rtt_ns": rtt, "lost": lost, "sent": pinged}), flush=True)
     return 0
 
 
@@ -85,12 +92,13 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--executor", choices=["single", "multi"], default="single", help="pong's executor")
     parser.add_argument("--timeout", type=float, default=20.0, help="wall s to wait for the pong process")
+    parser.add_argument("--budget-s", type=float, default=80.0, help="wall s of pinging, then stop sending")
     args = parser.parse_args(argv)
     rclpy.init()
     try:
         if args.role == "pong":
             return pong(args.executor)
-        return ping(args.count, args.gap_ms / 1000.0, args.warmup, args.timeout)
+        return ping(args.count, args.gap_ms / 1000.0, args.warmup, args.timeout, args.budget_s)
     finally:
         rclpy.try_shutdown()
 

@@ -112,7 +112,10 @@ def floor(count: int, log: pathlib.Path, pong_executor: str = "single") -> dict:
     (their stderr goes to `log`)."""
     env = graph_env()
     pong = python_module("bench.perf_ping", "pong", "--executor", pong_executor)
-    ping = python_module("bench.perf_ping", "ping", "--count", str(count))
+    # A ping waits up to 1 s for its answer; a slow pong (rclpy's MultiThreadedExecutor here, 10-30
+    # of 500 unanswered within 1 s) would stretch the run past any fixed timeout, so ping stops
+    # sending after 80 s: 20 s for discovery, 80 s of pings and its last second fit in 110 s.
+    ping = python_module("bench.perf_ping", "ping", "--count", str(count), "--timeout", "20", "--budget-s", "80")
     load = load_avg()
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "ab") as errors, running_process(pong, env, lifetime_s=120, cwd=ROOT, stderr=errors):
@@ -120,7 +123,7 @@ def floor(count: int, log: pathlib.Path, pong_executor: str = "single") -> dict:
             out, _ = proc.communicate(timeout=110)
     data = json.loads(out)
     return {"one_way": summary_ms(data["one_way_ns"]), "rtt": summary_ms(data["rtt_ns"]),
-            "lost": data["lost"], "load": load}
+            "lost": data["lost"], "sent": data["sent"], "load": load}
 
 
 # -- 1. latency ---------------------------------------------------------------------------------
@@ -449,8 +452,8 @@ def print_latency(lat: dict, floor0: dict, floor_multi: dict) -> None:
         rows.append([label, s["n"], ms(s["p50_ms"]), ms(s["p99_ms"]), ms(s["max_ms"])])
     print_table("1. Latency, wall ms (the papers give no latency figures)",
                 ["path", "n", "p50", "p99", "max"], rows)
-    print(f"   floor pings unanswered within 1 s: single-threaded {floor0['lost']}, "
-          f"MultiThreadedExecutor {floor_multi['lost']}")
+    print(f"   floor pings unanswered within 1 s: single-threaded {floor0['lost']} of {floor0['sent']}, "
+          f"MultiThreadedExecutor {floor_multi['lost']} of {floor_multi['sent']}")
     print_table("   where the time goes (per prescription or dose, wall ms)",
                 ["hop", "n", "p50", "p99", "max"],
                 [[name, s["n"], ms(s["p50_ms"]), ms(s["p99_ms"]), ms(s["max_ms"])] for name, s in lat["hops"].items()])
@@ -597,6 +600,7 @@ def main(argv=None) -> int:
         "floor.cell_idle_p99_ms": lat["idle_floor"]["one_way"]["p99_ms"],
         "floor.multithreaded_p99_ms": floor_multi["one_way"]["p99_ms"],
         "floor.lost": floor0["lost"], "floor.multithreaded_lost": floor_multi["lost"],
+        "floor.sent": floor0["sent"], "floor.multithreaded_sent": floor_multi["sent"],
         "latency.ratio_p99_to_floor": ratio, "latency.target_ratio": TARGET_RATIO,
         "latency.wall_s": lat["wall_s"], "latency.sim_per_wall": lat["speed"],
         "latency.load_avg_before": lat["load_before"], "latency.load_avg_after": lat["load_after"],
