@@ -8,7 +8,7 @@ master_node.node), so the cell's latencies can be put beside it.
 ping sends one ping at a time carrying its CLOCK_MONOTONIC send time; pong answers it with its
 own receive time added. ping prints one JSON object: one-way times (ping publish to pong
 callback) and round trips, in ns, how many pings it sent and how many went unanswered within
-1 s. The first `--warmup` exchanges are not counted. A ping waits up to 1 s for its answer, so
+1 s. The first `--warmup` exchanges are not counted in any of them. A ping waits up to 1 s for its answer, so
 a slow pong would stretch the run to a second a ping: after `--budget-s` it stops sending, and
 `sent` says how many of `--count` it measured.
 `pong --executor multi` receives on a MultiThreadedExecutor, as the cell's device nodes and the
@@ -73,12 +73,12 @@ def ping(count: int, gap_s: float, warmup: int, timeout_s: float, budget_s: floa
         wait_until = time.monotonic() + 1.0
         while seq not in answers and time.monotonic() < wait_until:
             executor.spin_once(timeout_sec=0.01)
-        if seq not in answers:
-            lost += 1
-        elif seq >= warmup:
+        if seq >= warmup and seq in answers:
             received_pong, received_ping = answers[seq]
             one_way.append(received_pong - sent)
             rtt.append(received_ping - sent)
+        elif seq >= warmup:
+            lost += 1
         time.sleep(gap_s)
     print(json.dumps({"one_way_ns": one_way, "rtt_ns": rtt, "lost": lost, "sent": pinged}), flush=True)
     return 0
