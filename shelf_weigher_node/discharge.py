@@ -149,6 +149,11 @@ class CoarseFine:
     the powder's slow-down during a dose. After the stop the motor stays off until the reading
     is stable and lead_s has passed (the pipe's slide after a stop), settle_s at least; a settled
     reading more than tolerance_g short gets a top-up burst sized by the same model.
+
+    Part of the cut's margin is not fine_g: the lead learnt from the bend after the cut runs long
+    (1.9 s on average against the reference powder's 1.7 s transit in the simulation), so at a
+    cut on a measured landing rate the in-flight estimate is about 0.15 g high. An unbiased lead
+    needs that margin named instead (bench/powder.py, the counted make-up tried).
     """
 
     name = "coarse_fine"
