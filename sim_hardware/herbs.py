@@ -384,12 +384,18 @@ class Drawer:
         return float(patch.mean()) if patch.size else 0.0
 
     # -- the claw ------------------------------------------------------------------------------
+    @staticmethod
+    def _jaws(x: float, y: float, width_mm: float) -> tuple[float, float, float]:
+        """Centre and opening the jaws take for (x, y, width_mm): the opening within the claw's
+        range and the footprint inside the drawer."""
+        w = float(np.clip(width_mm, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
+        x0 = float(np.clip(x, CLAW_BREADTH_MM / 2, DRAWER_W_MM - CLAW_BREADTH_MM / 2))
+        return x0, float(np.clip(y, w / 2, DRAWER_L_MM - w / 2)), w
+
     def _closing(self, x: float, y: float, width_mm: float) -> _Closing:
         """Where the claw closes at (x, y) with `width_mm` and each piece's odds under it."""
         h, p = self.herb, self.pieces
-        w = float(np.clip(width_mm, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
-        x0 = float(np.clip(x, CLAW_BREADTH_MM / 2, DRAWER_W_MM - CLAW_BREADTH_MM / 2))
-        y0 = float(np.clip(y, w / 2, DRAWER_L_MM - w / 2))
+        x0, y0, w = self._jaws(x, y, width_mm)
         contact = self._footprint_level(x0, y0, w)
         dx, dy = p.x - x0, p.y - y0
         ex, ey = p.extent_x(), p.extent_y()
@@ -423,11 +429,11 @@ class Drawer:
         PACKING_SIGMA) of the columns under the claw's footprint at (x, y), as the drawer was laid."""
         ny, nx = self._packing.shape
         sx, sy = DRAWER_W_MM / nx, DRAWER_L_MM / ny
-        c = self._closing(x, y, width_mm)
+        x0, y0, w = self._jaws(x, y, width_mm)
         cols = (np.arange(nx) + 0.5) * sx
         rows = (np.arange(ny) + 0.5) * sy
-        under = self._packing[np.ix_(np.abs(rows - c.y0) <= c.w / 2 + sy / 2,
-                                     np.abs(cols - c.x0) <= CLAW_BREADTH_MM / 2 + sx / 2)]
+        under = self._packing[np.ix_(np.abs(rows - y0) <= w / 2 + sy / 2,
+                                     np.abs(cols - x0) <= CLAW_BREADTH_MM / 2 + sx / 2)]
         return float(under.mean())
 
     def grasp(self, x: float, y: float, width_mm: float) -> GraspResult:
