@@ -111,7 +111,6 @@ TARGET_OURS_ERROR_G = 0.5  # project target: average error per herb
 PAPER_SWEEP_G = (0.5, 1.0, 1.5, 2.0)
 OURS_SWEEP_G = (0.6, 0.8, 1.0, 1.5, 2.0)
 ORACLE_SWEEP_G = (0.6, 1.0)
-BOUNDS = ("oracle", "ours_knowing_packing", "ours_knowing_pushed")  # sides that read simulation truth
 
 SIDES = {
     # name: (model key in the calibration experiment, loop strategy, host motion)
@@ -127,6 +126,8 @@ SIDES = {
 }
 PARTIAL_TRUTHS = {"packing": "the drawer's packing under the jaws",
                   "pushed": "which pieces earlier grasps pushed aside"}
+PARTIAL_SIDES = tuple(side for side, (key, _, _) in SIDES.items() if key in PARTIAL_TRUTHS)
+BOUNDS = ("oracle", *PARTIAL_SIDES)  # sides that read simulation truth
 # The truth costs a pass over every piece of the drawer per width: a coarse grid.
 ORACLE_WIDTHS_MM = np.arange(W_MIN_MM, W_MAX_MM + 1.0, 2.5)
 
@@ -145,10 +146,10 @@ class OracleWidth(WidthModel):
 
     method = "oracle"
 
-    def __init__(self, drawer: Drawer, scan_model: WidthModel):
+    def __init__(self, drawer: Drawer, model: WidthModel):
         super().__init__()
         self.drawer = drawer
-        self.scan_model = scan_model
+        self.model = model  # our calibrated model, which stands in before the scan
 
     def fit(self, samples):
         return self
@@ -160,36 +161,33 @@ class OracleWidth(WidthModel):
 
     def width_for(self, grams, features=None):
         if not features:
-            return self.scan_model.width_for(grams)
+            return self.model.width_for(grams)
         return width_on_curve(ORACLE_WIDTHS_MM, self._curve(features), grams)
 
     def predict(self, width, features=None):
         if not features:
-            return self.scan_model.predict(width)
+            return self.model.predict(width)
         return float(np.interp(width, ORACLE_WIDTHS_MM, self._curve(features)))
 
     def params(self):
         return {}
 
 
-class PartialOracle(WidthModel):
+class PartialOracle(OracleWidth):
     """Ours told one part of the simulation's truth at the scanned point, a bound and not an
-    algorithm: its grams curve times what that part does to a grasp there, and its updates with
-    the grams divided by it (so that it learns only what it was not told). `truth` "packing": the
-    local bulk density under the jaws (`Drawer.packing_over`), which no camera sees and a model of
-    the grasp history could at best learn; "pushed": what the pieces earlier grasps pushed aside
-    take off the grasp (`Drawer.expected_grasp` with and without them), which a model of where
-    the claw closed before could at best learn."""
+    algorithm: the oracle with ours' grams curve times what that part does to a grasp there, and
+    ours updated with the grams divided by it (so that it learns only what it was not told).
+    `truth` "packing": the local bulk density under the jaws (`Drawer.packing_over`), which no
+    camera sees and a model of the grasp history could at best learn; "pushed": what the pieces
+    earlier grasps pushed aside take off the grasp (`Drawer.expected_grasp` with and without
+    them), which a model of where the claw closed before could at best learn."""
 
     method = "ours"
 
     def __init__(self, model: WidthModel, drawer: Drawer, truth: str):
-        super().__init__()
-        self.model, self.drawer, self.truth = model, drawer, truth
+        super().__init__(drawer, model)
+        self.truth = truth
         self._told = None  # (width, factor) last given for a scanned point
-
-    def fit(self, samples):
-        return self
 
     def _factor(self, point, width) -> float:
         if self.truth == "packing":
@@ -204,16 +202,10 @@ class PartialOracle(WidthModel):
         return self.model.predict(ORACLE_WIDTHS_MM, features) * factors
 
     def width_for(self, grams, features=None):
-        if not features:
-            return self.model.width_for(grams)
-        width = width_on_curve(ORACLE_WIDTHS_MM, self._curve(features), grams)
-        self._told = (width, self._factor(_grasp_point(features), width))
+        width = super().width_for(grams, features)
+        if features:
+            self._told = (width, self._factor(_grasp_point(features), width))
         return width
-
-    def predict(self, width, features=None):
-        if not features:
-            return self.model.predict(width)
-        return float(np.interp(width, ORACLE_WIDTHS_MM, self._curve(features)))
 
     def update(self, sample):
         super().update(sample)
@@ -322,7 +314,7 @@ def run(smoke: bool = False) -> dict:
 
     sweeps = {side: (thresholds[1:2] if smoke else thresholds) for side, thresholds in
               (("paper_refinement", PAPER_SWEEP_G), ("ours", OURS_SWEEP_G), ("oracle", ORACLE_SWEEP_G))}
-    sweeps.update({side: (OURS.threshold_g,) for side in BOUNDS if side != "oracle"})
+    sweeps.update({side: (OURS.threshold_g,) for side in PARTIAL_SIDES})
     sides = ("paper_refinement", "ours", "paper_with_our_motion")
     # A side's own threshold is also a point of its sweep: run once, the same run.
     configs = {}
@@ -443,7 +435,7 @@ def run(smoke: bool = False) -> dict:
         f"is out of reach on this simulation"))
 
     # What a model could win by learning one part of that state: ours told it, at ours' threshold.
-    for side in BOUNDS[1:]:
+    for side in PARTIAL_SIDES:
         _, avg_error, grasps, _, worst = fit[side][0]
         print(f"ours told {PARTIAL_TRUTHS[SIDES[side][0]]} (simulation truth, a bound): {avg_error:.3f} g avg, "
               f"worst herb {worst:.3f} g, {grasps:.3f} grasps per packet, against ours' {figures['ours.avg_grasps']:.3f}")
