@@ -34,7 +34,7 @@ from dispense_tools.action_client import ActionClient
 from dispense_tools.spin import spin_until_signal
 from master_node import sendings
 from master_node.dispatcher import Backlog, DeviceResult, Dispatcher, StatusUpdate
-from master_node.formulary import DATA_DIR, HERB_QUEUE, Formulary, FormularyError
+from master_node.formulary import DATA_DIR, HERB_QUEUE, Formulary, FormularyError, claw_calibration_params
 from master_node.planning import PlanConfig
 
 LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -126,8 +126,8 @@ def master_status(require_signatures: bool, trusted_keys: str, backlog: Backlog,
 
 def to_time_msg(seconds: float):
     from builtin_interfaces.msg import Time
-    sec = int(seconds)
-    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+    ns = round(seconds * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class MasterNode(Node):
@@ -302,10 +302,7 @@ class MasterNode(Node):
         last = self._status_seq.get(queue)
         self._status_seq[queue] = seq
         if last is not None and seq <= last:
-            record = self.dispatcher.device_lost(queue, f"{queue} restarted")
-            if record is not None:
-                self.get_logger().error(f"{record.dose_id}: {record.error_text}")
-                self._publish_inventory()
+            self._device_restarted(queue)
         if msg.state == DeviceStatus.FAULT:
             reason = f"{queue} is out of service: {msg.last_error or 'fault'}"
             self.dispatcher.out_of_service(queue, reason)
@@ -314,6 +311,21 @@ class MasterNode(Node):
                 self._finish(goal, self.dispatcher.unsent_result(goal, reason, sent=goal.dose_id in self._started))
         else:
             self.dispatcher.out_of_service(queue, None)
+
+    def _device_restarted(self, queue: str) -> None:
+        # A goal still waiting here never reached the old process: the new one gets it.
+        if any(g.queue == queue and g.dose_id not in self._started for g in self._outbox):
+            return
+        record = self.dispatcher.device_lost(queue, f"{queue} restarted")
+        if record is None:
+            return
+        # Recorded as not dispensed again, so no sending of it may go out again (a resend would
+        # reach the new process, which has never seen it) nor be waited for on stopping.
+        self._outbox = [g for g in self._outbox if g.dose_id != record.dose_id]
+        self._sendings.finished(record.dose_id)
+        self._started.pop(record.dose_id, None)
+        self.get_logger().error(f"{record.dose_id}: {record.error_text}")
+        self._publish_inventory()
 
     def _on_truth(self, msg: SimTruth):
         # Only what reached the bowl or a packet is the dose; a spill is not.
@@ -616,11 +628,7 @@ class MasterNode(Node):
             found = self.formulary.lookup(cal.herb)
             if found is None:
                 raise ValueError(f"unknown herb {cal.herb!r}")
-            try:
-                params = json.loads(cal.params_json) if cal.params_json else {
-                    "coefficients": list(cal.coefficients), "r_squared": cal.r_squared}
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"params_json is not JSON: {exc}") from None
+            params = claw_calibration_params(cal.method, cal.params_json, cal.coefficients, cal.r_squared)
             self.formulary.set_claw_calibration(found.code, cal.method, params)
             return f"calibration of {found.code} stored"
         return self._operator_request("calibrate", "calibration", request, response, store)
