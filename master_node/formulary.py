@@ -27,6 +27,7 @@ from typing import Callable
 
 import yaml
 
+from claw_cell_node.calibration import METHODS as CLAW_METHODS, model_from_dict
 from dispense_common.ledger import open_database, transaction
 from dispense_common.times import minute
 
@@ -177,6 +178,14 @@ def load_policy(data_dir: pathlib.Path = DATA_DIR) -> Policy:
         jin_g=float(doc["units"]["jin_g"]),
         expiry_warning_days=int(doc["lots"]["expiry_warning_days"]),
     )
+    # Divisors of the per-dose limits (safety.per_dose_limits) and bounds of every amount.
+    for name in ("toxic_multiple", "other_multiple", "granule_ratio_default", "granule_doses_per_day",
+                 "max_doses", "max_items", "absurd_amount_g"):
+        if not getattr(policy, name) > 0:
+            raise FormularyError(f"policy.yaml: {name} must be positive, not {getattr(policy, name)!r}")
+    if not 0 <= policy.min_amount_g < policy.absurd_amount_g:
+        raise FormularyError(f"policy.yaml: limits.min_amount_g {policy.min_amount_g!r} must lie from 0 up to "
+                             f"absurd_amount_g {policy.absurd_amount_g!r}")
     if policy.expiry_warning_days < 0:
         raise FormularyError("policy.yaml: lots.expiry_warning_days must not be negative")
     if not 400 <= policy.jin_g <= 700:  # the jins in use: 500 g, 600 g (Taiwan), 604.79 g (Hong Kong)
@@ -405,7 +414,10 @@ class Formulary:
     def _stocked(self, container_id: str, medicine_code: str | None) -> Container:
         """The container an operator's stock change is for: in service, and holding
         `medicine_code` when the operator named one."""
-        box = self.container(container_id)
+        try:
+            box = self.container(container_id)
+        except KeyError:
+            raise FormularyError(f"the formulary has no container {container_id!r}") from None
         if self._retired(container_id):
             raise FormularyError(f"{container_id} is retired: no cell file has it")
         if medicine_code is not None and medicine_code != box.medicine_code:
@@ -605,6 +617,32 @@ class Formulary:
             if box.tag in tags:
                 raise FormularyError(f"{box.id}: tag {box.tag} is used twice")
             tags.add(box.tag)
+
+
+def claw_calibration_params(method: str, params_json: str, coefficients, r_squared: float) -> dict:
+    """The claw width model to store from a ClawCalibration's fields: its params_json, or for the
+    paper's eq. 2 (least squares, refinement) its coefficients w = a g + b alone. Raises
+    ValueError naming the problem for one the claw cell could not load
+    (claw_cell_node.calibration.model_from_dict): stored, it would fail every packet of the herb."""
+    if method not in CLAW_METHODS:
+        raise ValueError(f"unknown claw calibration method {method!r} (methods: {', '.join(CLAW_METHODS)})")
+    if params_json:
+        try:
+            params = json.loads(params_json)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"params_json is not JSON: {exc}") from None
+    elif method in ("least_squares", "refinement") and len(coefficients) == 2:
+        params = {"method": method, "a": float(coefficients[0]), "b": float(coefficients[1]), "r2": r_squared}
+    else:
+        raise ValueError(f"a {method} calibration needs its model in params_json")
+    if not isinstance(params, dict) or params.get("method") != method:
+        raise ValueError(f"params_json is not a {method} model (its method: "
+                         f"{params.get('method') if isinstance(params, dict) else None!r})")
+    try:
+        model_from_dict(params)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"params_json is no {method} model the claw cell can use: {exc!r}") from None
+    return params
 
 
 def _read_yaml(path: pathlib.Path):

@@ -32,6 +32,13 @@ class PlanConfig:
     granule_tolerance_g: float = GRANULE_TOLERANCE_G
     herb_threshold_g: float = HERB_THRESHOLD_G
 
+    def __post_init__(self):
+        # Set from the master's parameters: a zero spoon would divide a plan by zero, a negative
+        # tolerance record every dose out of tolerance.
+        for name, value in dataclasses.asdict(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of grams, not {value!r}")
+
     def tolerance_g(self) -> dict[str, float]:
         """How far a weighing of each kind may miss its target."""
         return {"granules": self.granule_tolerance_g, "raw_herbs": self.herb_threshold_g}

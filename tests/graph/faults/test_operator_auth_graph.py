@@ -133,7 +133,7 @@ def test_the_stock_card_shows_the_signed_count_and_not_the_refused_ones(master):
 
 def test_a_calibration_is_stored_only_when_signed(master):
     cal = ClawCalibration(herb="MAIDONG", method="least_squares", coefficients=[0.5, 0.1],
-                          r_squared=0.9, params_json=json.dumps({"coefficients": [0.5, 0.1]}))
+                          r_squared=0.9, params_json=json.dumps({"method": "least_squares", "a": 0.5, "b": 0.1, "r2": 0.9}))
     request = SetClawCalibration.Request(calibration=cal, operator_id="op_wu", request_id="cal/1")
     refused = call(master["calibrate"], request)
     assert not refused.success and "not signed" in refused.message

@@ -84,3 +84,10 @@ def test_planning_twice_gives_the_same_goals(formulary):
     assert plan(result).goals == plan(result).goals
     ids = [g.dose_id for g in plan(result).goals]
     assert len(ids) == len(set(ids))
+
+
+@pytest.mark.parametrize("field", ["spoon_capacity_g", "granule_tolerance_g", "herb_threshold_g"])
+@pytest.mark.parametrize("value", [0.0, -5.0, float("nan")])
+def test_a_plan_config_that_could_not_plan_is_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        PlanConfig(**{field: value})

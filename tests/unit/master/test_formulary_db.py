@@ -1,10 +1,12 @@
+import json
 import shutil
 import sqlite3
 
 import pytest
 import yaml
 
-from master_node.formulary import DATA_DIR, Formulary, FormularyError, normalise_name
+from claw_cell_node.calibration import AdaptiveWidth, model_from_dict
+from master_node.formulary import DATA_DIR, Formulary, FormularyError, claw_calibration_params, normalise_name
 
 YGJ_SPELLINGS = {
     "MAIDONG": ["Dwarf Lilyturf Tuber", "麥冬", "麦冬", "Mai Dong", "maidong", "Ophiopogonis Radix"],
@@ -140,6 +142,13 @@ def test_refill_refusals(formulary, grams, lot, operator, code, message):
     assert formulary.stock("drawer_2") == 500.0
 
 
+def test_a_stock_change_for_a_container_the_formulary_lacks_names_it(formulary):
+    for change in (lambda: formulary.refill("shelf_9/slot_1", 10.0, "L1", "op", "2099-12-31"),
+                   lambda: formulary.count("shelf_9/slot_1", 10.0, "op", "counted")):
+        with pytest.raises(FormularyError, match="the formulary has no container 'shelf_9/slot_1'"):
+            change()
+
+
 def test_low_stock_lists_containers_at_or_below_threshold(formulary):
     assert formulary.low_stock() == []
     formulary.decrement("shelf_2/slot_3", 455.0, "RX-1/0/0/0")
@@ -171,6 +180,21 @@ def test_claw_calibrations_are_kept_per_herb_and_method(formulary):
     assert formulary.get_claw_calibration("DANGGUI")[0] == "ours"
     with pytest.raises(KeyError):
         formulary.set_claw_calibration("NOPE", "ours", {})
+
+
+def test_a_claw_calibration_is_stored_only_as_a_model_the_claw_cell_can_load():
+    params = claw_calibration_params("least_squares", "", [4.0, 30.0], 0.9)  # eq. 2's coefficients alone
+    assert model_from_dict(params).width_for(5.0) == pytest.approx(50.0)
+    ours = AdaptiveWidth().to_dict()
+    assert claw_calibration_params("ours", json.dumps(ours), [], 0.0) == ours
+    for method, params_json, coefficients, named in [
+            ("spline", "", [4.0, 30.0], "unknown claw calibration method 'spline'"),
+            ("ours", "", [4.0, 30.0], "needs its model in params_json"),
+            ("least_squares", "{", [], "not JSON"),
+            ("least_squares", json.dumps({"coefficients": [4.0, 30.0]}), [], "not a least_squares model"),
+            ("ours", json.dumps({"method": "ours", "theta": [1, 2]}), [], "no ours model the claw cell can use")]:
+        with pytest.raises(ValueError, match=named):
+            claw_calibration_params(method, params_json, coefficients, 0.0)
 
 
 def test_a_database_with_one_claw_calibration_per_herb_keeps_its_rows_under_their_methods(tmp_path):

@@ -59,6 +59,24 @@ def test_traditional_units_weigh_the_jin_of_the_pharmacys_policy(tmp_path):
         formulary.close()
 
 
+@pytest.mark.parametrize("section, key, value, named", [
+    ("granules", "ratio_default", 0, "granule_ratio_default"),
+    ("granules", "doses_per_day", 0, "granule_doses_per_day"),
+    ("limits", "max_doses", -1, "max_doses"),
+    ("limits", "min_amount_g", 1e6, "min_amount_g"),
+])
+def test_a_policy_that_would_break_the_limits_is_refused_by_name(tmp_path, section, key, value, named):
+    """The per-dose limits divide by the granule ratio and the doses a day: a zero there would
+    fail every prescription's validation instead of the formulary's loading."""
+    data = tmp_path / "data"
+    shutil.copytree(DATA_DIR, data)
+    policy = yaml.safe_load((data / "policy.yaml").read_text(encoding="utf-8"))
+    policy[section][key] = value
+    (data / "policy.yaml").write_text(yaml.safe_dump(policy, allow_unicode=True), encoding="utf-8")
+    with pytest.raises(FormularyError, match=named):
+        Formulary(":memory:", data_dir=data)
+
+
 def test_ros_message_like_object_is_accepted(formulary):
     msg = SimpleNamespace(
         id="RX-ROS", prescriber="Dr Lin", source="operator", patient="p1", formula="Yi Guan Jian",
