@@ -6,14 +6,12 @@ cut or a killed process the ledger holds either the whole change or none of it.
 Dose life cycle, keyed by dose_id "<prescription_id>/<item>/<packet>/<part>":
 
     planned --dispatch()--> dispatched --record()--> done | failed
-                               |
-                               +--requeue()--> planned   (reconciled: nothing was delivered)
 
 A dose still `dispatched` after a restart went to a device but its result never reached the
-ledger. `unresolved()` lists those; the master must find out what happened (the device's last
-result, the bowl or packet weight) and then either `record()` it or `requeue()` it. Sending it
-again blindly could double a dose. A `failed` dose is final; a make-up dose gets a new part
-number.
+ledger. `unresolved()` lists those; the master sends each again under the same dose_id, and the
+device answers a dose_id it has run from its journal with that run's outcome instead of
+dispensing it twice (master_node.dispatcher.Dispatcher.resume). A `failed` dose is final; a
+make-up dose gets a new part number.
 """
 import dataclasses
 import json
@@ -30,7 +28,6 @@ OUTCOME_CANCELLED = 3
 OUTCOMES = (OUTCOME_OK, OUTCOME_OUT_OF_TOLERANCE, OUTCOME_FAILED, OUTCOME_CANCELLED)
 
 PRESCRIPTION_STATES = ("queued", "accepted", "rejected", "in_progress", "done", "failed")
-DOSE_STATES = ("planned", "dispatched", "done", "failed")
 
 
 class LedgerError(Exception):
@@ -431,10 +428,6 @@ class Ledger:
         is not planned (already sent or finished): then it must not be sent."""
         return self._move(dose_id, "planned", "dispatched", "")
 
-    def requeue(self, dose_id: str, note: str = "") -> bool:
-        """dispatched -> planned, once reconciliation has shown nothing was delivered."""
-        return self._move(dose_id, "dispatched", "planned", note)
-
     def record(self, rec: DoseRecord) -> bool:
         """Store a dose's result and close the dose (done, or failed for FAILED/CANCELLED)
         in one transaction. Recording the same dose_id again keeps the first record and
@@ -471,8 +464,8 @@ class Ledger:
         return [json.loads(r["goal"]) for r in self._doses_in("planned", prescription_id)]
 
     def unresolved(self, prescription_id: str | None = None) -> list[dict]:
-        """Goals sent to a device whose result never reached the ledger: reconcile each with
-        record() or requeue() before sending anything else to that device."""
+        """Goals sent to a device whose result never reached the ledger: the master sends them
+        again, first, under the same dose_id (see the module's docstring)."""
         return [json.loads(r["goal"]) for r in self._doses_in("dispatched", prescription_id)]
 
     def reserved_grams(self) -> dict[str, float]:

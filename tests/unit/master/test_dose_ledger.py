@@ -132,15 +132,6 @@ def test_record_keeps_every_field(ledger):
     assert ledger.records()[1].true_g is None
 
 
-def test_requeue_after_reconciliation(ledger):
-    ledger.add_doses("RX-1", [goal("RX-1/0/0/0")])
-    assert not ledger.requeue("RX-1/0/0/0")  # only a dispatched dose can go back
-    ledger.dispatch("RX-1/0/0/0")
-    assert ledger.requeue("RX-1/0/0/0", note="device reports no delivery")
-    assert [g["dose_id"] for g in ledger.pending()] == ["RX-1/0/0/0"]
-    assert ledger.transitions("RX-1/0/0/0")[-1]["note"] == "device reports no delivery"
-
-
 def test_reserved_grams_count_planned_and_dispatched_doses(ledger):
     ledger.add_doses("RX-1", [goal("RX-1/0/0/0", 10.0), goal("RX-1/0/1/0", 10.0),
                               goal("RX-1/1/0/0", 4.0, container="drawer_2")])
@@ -169,8 +160,9 @@ led.add_prescription("RX-K", {"id": "RX-K"}, state="accepted")
 led.add_doses("RX-K", [{"dose_id": f"RX-K/{i}/0/0", "item_index": i, "packet_index": 0,
                         "part": 0, "medicine_code": "MAIDONG", "container": "drawer_1",
                         "target_g": 1.0, "tolerance_g": 0.2} for i in range(n)])
-for goal in led.pending("RX-K"):
-    if not led.dispatch(goal["dose_id"]):
+resend = led.unresolved("RX-K")  # as the master resumes: sent again first, under the same dose id
+for goal in resend + led.pending("RX-K"):
+    if goal not in resend and not led.dispatch(goal["dose_id"]):
         continue
     led.record(DoseRecord(goal["dose_id"], "RX-K", goal["item_index"], 0, "MAIDONG", "drawer_1",
                           "/sim", 1.0, 1.01, 0.2, True, 0))
@@ -205,8 +197,6 @@ def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path):
     assert len(states) == n and states.count("done") == len(done)
     unresolved = led.unresolved("RX-K")
     assert len(unresolved) <= 1  # at most the dose in flight when the process died
-    for g in unresolved:  # reconciliation: the simulated device delivered nothing
-        assert led.requeue(g["dose_id"], note="reconciled after restart")
     led.close()
 
     _run_worker(path, n)
