@@ -44,6 +44,8 @@ _HEADER_RE = re.compile(rb"(\d{1,5}) ([A-Z]+) ([A-Z][A-Z0-9_]*)")
 _SEQ_VALUE_RE = re.compile(r"[0-9]+\Z")
 # Characters a value may carry unquoted; anything else forces quoting.
 _PLAIN_VALUE_RE = re.compile(r"[!#%&'()+,\-./0-9:;<=>?@A-Z\[\]^_`a-z{|}~]+\Z")
+# A `\xHH` escape's digits: int(..., 16) alone also takes "4", " 4" and "+4".
+_HEX_BYTE_RE = re.compile(r"[0-9A-Fa-f]{2}\Z")
 _ESCAPES = {'"': '\\"', "\\": "\\\\", "\n": "\\n", "\r": "\\r", "\t": "\\t"}
 _UNESCAPES = {'"': '"', "\\": "\\", "n": "\n", "r": "\r", "t": "\t"}
 
@@ -204,6 +206,8 @@ def _unquote(raw: str) -> str:
             out += ch.encode("ascii")
             i += 1
         elif inner[i + 1:i + 2] == "x":
+            if not _HEX_BYTE_RE.match(inner[i + 2:i + 4]):
+                raise ValueError(f"bad escape {inner[i:i + 4]!r} in {raw!r}")
             out.append(int(inner[i + 2:i + 4], 16))
             i += 4
         elif inner[i + 1:i + 2] in _UNESCAPES:
@@ -239,6 +243,9 @@ class LineReader:
             del self._buffer[:newline + 1]
             if self._discarding:
                 self._discarding = False
+                continue
+            if len(line) > MAX_LINE:  # a line read whole never meets the check for partial ones
+                results.append(FrameError(errors.BAD_FRAME, "line too long"))
                 continue
             if not line.strip():
                 continue

@@ -157,7 +157,7 @@ class SerialLink:
             self._jobs.pop(job.seq, None)
 
     def _check(self, job: Job) -> None:
-        self.stats["result_queries"] += 1
+        self._count("result_queries")
         job.checked_at = time.monotonic()
         reply = self.command("RESULT", {"req": str(job.seq)})
         state = reply.get("state")
@@ -189,16 +189,16 @@ class SerialLink:
                 except queue.Empty:
                     if not self._connected.is_set():
                         attempts -= 1  # a vanished port is waited for in _write, not counted
-                    self.stats["retransmits"] += 1
+                    self._count("retransmits")
                     continue
                 if reply is _RETRY:
-                    self.stats["retransmits"] += 1
+                    self._count("retransmits")
                     continue
                 if reply.type == NAK:
                     code, text = protocol.error_of(reply.fields)
                     if code in (errors.BAD_CHECKSUM, errors.BAD_FRAME):
                         damaged = reply
-                        self.stats["retransmits"] += 1
+                        self._count("retransmits")
                         continue
                     raise DeviceError(code, text, self.port, name)
                 return dict(reply.fields)
@@ -252,6 +252,11 @@ class SerialLink:
                 for item in self._reader.feed(data):
                     self._on_frame_guarded(item)
 
+    def _count(self, key: str, n: int = 1) -> None:
+        # `+=` on a Counter is a read then a write: the reader thread and callers would lose counts.
+        with self._lock:
+            self.stats[key] += n
+
     def _current_port(self) -> serial.Serial | None:
         with self._lock:
             return self._serial if self._connected.is_set() else None
@@ -262,7 +267,7 @@ class SerialLink:
                 return  # another thread already noticed
             self._serial = None
             self._connected.clear()
-        self.stats["disconnects"] += 1
+        self._count("disconnects")
         log.warning("%s: link lost", self.port)
         _close_quietly(port)
 
@@ -280,7 +285,7 @@ class SerialLink:
                 self._serial = port
                 self._connected.set()
                 waiters, jobs = list(self._waiters.values()), list(self._jobs.values())
-            self.stats["reconnects"] += 1
+            self._count("reconnects")
             log.info("%s: link back", self.port)
             for waiter in waiters:
                 waiter.replies.put(_RETRY)
@@ -299,12 +304,12 @@ class SerialLink:
             log.warning("%s: %s in %s", self.port, exc.text, item)
             self._on_frame(exc)
         except Exception:
-            self.stats["bad_frames"] += 1
+            self._count("bad_frames")
             log.exception("%s: could not handle %s", self.port, item)
 
     def _on_frame(self, item) -> None:
         if isinstance(item, protocol.FrameError):
-            self.stats["bad_frames"] += 1
+            self._count("bad_frames")
             with self._lock:
                 waiter = self._waiters.get(item.seq) if item.type in (ACK, NAK) else None
                 jobs = list(self._jobs.values())
@@ -323,10 +328,10 @@ class SerialLink:
             if waiter is not None and waiter.name == item.name:
                 waiter.replies.put(item)
             else:
-                self.stats["stray_replies"] += 1
+                self._count("stray_replies")
             return
         if item.type == CMD:
-            self.stats["ignored_frames"] += 1
+            self._count("ignored_frames")
             return
         self._on_device_frame(item)
 
@@ -337,8 +342,8 @@ class SerialLink:
             subscribers = list(self._subscribers)
         lost = protocol.seq_gap(expected, frame.seq) if expected is not None else 0
         if lost:
-            self.stats["gaps"] += 1
-            self.stats["lost_frames"] += lost
+            self._count("gaps")
+            self._count("lost_frames", lost)
             for job in jobs:
                 job.events.put(_CHECK)
         event = protocol.frame_event(frame)

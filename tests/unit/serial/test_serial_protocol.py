@@ -36,7 +36,7 @@ def test_awkward_values_are_quoted_and_restored(value):
     assert protocol.decode(data) == frame
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(seq=st.integers(0, protocol.SEQ_MOD - 1),
        ftype=st.sampled_from(protocol.FRAME_TYPES),
        name=st.from_regex(r"[A-Z][A-Z0-9_]{0,8}", fullmatch=True),
@@ -105,6 +105,28 @@ def test_reader_drops_overlong_line_and_recovers():
     assert len(out) == 1 and out[0].code == errors.BAD_FRAME
     out = reader.feed(b"more noise\n" + protocol.encode(Frame(3, "ACK", "ID", {})))
     assert out == [Frame(3, "ACK", "ID", {})]
+
+
+@pytest.mark.parametrize("chunk", [1 << 20, 1000], ids=["whole", "split"])
+def test_reader_drops_overlong_frame_however_it_is_read(chunk):
+    # CRC-valid, so only the length check can stop it.
+    big = protocol.encode(Frame(4, "TEL", "W", {"pad": "A" * protocol.MAX_LINE}))
+    stream = big + protocol.encode(Frame(5, "ACK", "ID", {}))
+    reader = LineReader()
+    out = []
+    for i in range(0, len(stream), chunk):
+        out += reader.feed(stream[i:i + chunk])
+    assert len(out) == 2 and out[1] == Frame(5, "ACK", "ID", {})
+    assert out[0].code == errors.BAD_FRAME and out[0].text == "line too long"
+
+
+@pytest.mark.parametrize("escape", ["\\x4", "\\x 4", "\\x+4", "\\x-4", "\\x4 ", "\\xZZ", "\\x"])
+def test_hex_escape_needs_exactly_two_hex_digits(escape):
+    body = f'1 ACK TAG tag="a{escape}"'.encode()
+    with pytest.raises(FrameError) as info:
+        protocol.decode(b"$" + body + b"*%04X" % protocol.crc16(body))
+    assert info.value.code == errors.BAD_FRAME
+    assert "bad escape" in info.value.text and repr(escape[:4]) in info.value.text
 
 
 def test_seq_wraps_and_gap_counts_across_wrap():
