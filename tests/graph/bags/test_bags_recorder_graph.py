@@ -1,7 +1,7 @@
 """The recorder and player as separate processes on an isolated graph.
 
 Each test runs in its own ROS_DOMAIN_ID with discovery kept on this host; every process is
-started with a bounded wait and stopped by its PID.
+started with a bounded lifetime in its own process group and stopped by its PID.
 """
 import contextlib
 import json
@@ -18,16 +18,16 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dispense_tools.bag import BagReader
+from tests import ros_graph
+from tests.ros_graph import running, stop
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[2]
 TOPICS = ["/dose_records", "/shelf_1/weight", "/prescription_status"]
 
 
-def graph_env(offset: int) -> dict:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(30 + (os.getpid() * 2 + offset) % 70)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+def graph_env() -> dict:
+    env = ros_graph.graph_env()
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
     return env
 
@@ -35,19 +35,13 @@ def graph_env(offset: int) -> dict:
 @contextlib.contextmanager
 def started(args: list, env: dict):
     """A child process whose stdout is piped; on the way out it is stopped by PID if still alive."""
-    proc = subprocess.Popen([sys.executable, *map(str, args)], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
-        proc.stdout.close()
+    with running([sys.executable, *map(str, args)], env, stdout=subprocess.PIPE,
+                 stderr=subprocess.DEVNULL, text=True) as proc:
+        try:
+            yield proc
+        finally:
+            stop(proc)  # before its pipe closes under it
+            proc.stdout.close()
 
 
 def read_line(proc: subprocess.Popen, timeout: float) -> str:
@@ -81,7 +75,7 @@ def on(topic: str, items) -> list:
 
 
 def test_sigkill_mid_run_keeps_every_record_flushed_before_it(tmp_path):
-    env = graph_env(0)
+    env = graph_env()
     bag = tmp_path / "run"
     with started(recorder_args(bag), env) as recorder, \
          started([HERE / "bag_publisher.py", "--doses", "8", "--duration", "30"], env) as publisher:
@@ -91,7 +85,7 @@ def test_sigkill_mid_run_keeps_every_record_flushed_before_it(tmp_path):
         on_disk = wait_for(lambda: (items := contents(bag)) and len(on("/dose_records", items)) == 8 and items,
                            10, "the eighth dose record on disk")
         time.sleep(0.5)  # telemetry keeps arriving and being written while the kill lands
-        os.kill(recorder.pid, signal.SIGKILL)
+        os.killpg(recorder.pid, signal.SIGKILL)  # `timeout` and the recorder under it
         assert recorder.wait(timeout=10) == -signal.SIGKILL
 
     after = contents(bag)
@@ -117,13 +111,13 @@ def test_sigkill_mid_run_keeps_every_record_flushed_before_it(tmp_path):
 
 
 def test_sigint_closes_the_bag_and_the_player_replays_it_latched_and_with_clock(tmp_path):
-    env = graph_env(1)
+    env = graph_env()
     bag = tmp_path / "run"
     with started(recorder_args(bag), env) as recorder:
         with started([HERE / "bag_publisher.py", "--doses", "3", "--duration", "3"], env) as publisher:
             assert publisher.wait(timeout=40) == 0
         time.sleep(0.5)
-        os.kill(recorder.pid, signal.SIGINT)
+        os.kill(recorder.pid, signal.SIGINT)  # `timeout` passes it on to the recorder
         assert recorder.wait(timeout=10) == 0
 
     reader = BagReader(bag)

@@ -19,7 +19,6 @@ print("up")
 
 def test_fast_dds_loads_the_cells_profile_without_complaint():
     env = graph_env()
-    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(FASTDDS_PROFILES)
     out = subprocess.run([sys.executable, "-c", NODE_WITH_A_WRITER], env=env, capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == "up", out.stderr

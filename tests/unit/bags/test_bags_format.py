@@ -327,7 +327,7 @@ def test_action_types_take_their_definition_from_the_action_file(tmp_path, monke
 
 def test_foxglove_ros2_decoder_reads_our_schemas(tmp_path):
     # mcap-ros2-support is Foxglove's own ros2msg parser and CDR decoder for Python.
-    decoder = pytest.importorskip("mcap_ros2.decoder")
+    import mcap_ros2.decoder as decoder
     from mcap.reader import make_reader
 
     written, _ = write_sample_bag(tmp_path / "run", n=5)
@@ -343,7 +343,7 @@ def test_foxglove_ros2_decoder_reads_our_schemas(tmp_path):
 def test_foxglove_ros2_decoder_reads_every_message_channel_of_a_recorded_run():
     # Every type the cell publishes, as recorded by `make demo`; the action feedback channels
     # (pkg/action/A_FeedbackMessage) are the ones its parser cannot name (see dispense_tools.bag).
-    decoder = pytest.importorskip("mcap_ros2.decoder")
+    import mcap_ros2.decoder as decoder
     from mcap.reader import make_reader
 
     (mcap,) = (REPO / "bags" / "granule_demo").glob("*.mcap")
@@ -357,7 +357,7 @@ def test_foxglove_ros2_decoder_reads_every_message_channel_of_a_recorded_run():
 
 def test_action_feedback_of_the_cell_reads_back_with_its_type_hash_checked(tmp_path):
     # The generated module, present once dispense_msgs is built and sourced (install/setup.bash).
-    generated = pytest.importorskip("dispense_msgs.action._dispense_from_gallipot")
+    import dispense_msgs.action._dispense_from_gallipot as generated
     feedback_type = "dispense_msgs/action/DispenseFromGallipot_FeedbackMessage"
     feedback = generated.DispenseFromGallipot.Impl.FeedbackMessage()
     feedback.goal_id.uuid = np.arange(16, dtype=np.uint8)

@@ -7,6 +7,7 @@ import sys
 import time
 
 from dispense_tools.launcher import Launcher
+from tests.ros_graph import stop
 
 # Writes its label and the time it got SIGTERM, then exits.
 CHILD = """
@@ -25,14 +26,20 @@ while True:
 def test_nodes_stop_before_the_hardware_the_recorder_last_and_ctrl_c_works_afterwards(tmp_path):
     launcher = Launcher({}, tmp_path)
     out = tmp_path / "stopped.txt"
-    for label in ("sim_hardware", "shelf_1", "master", "recorder"):
-        launcher._spawn(label, [sys.executable, "-c", CHILD, label, str(out)])
-    deadline = time.monotonic() + 20.0
-    while not all((tmp_path / f"stopped.txt.{label}").exists() for label in ("sim_hardware", "shelf_1", "master", "recorder")):
-        assert time.monotonic() < deadline, "the stand-ins did not start"
-        time.sleep(0.05)
-    before = signal.getsignal(signal.SIGINT)
-    launcher.stop(grace_s=10.0)
+    try:
+        for label in ("sim_hardware", "shelf_1", "master", "recorder"):
+            launcher._spawn(label, [sys.executable, "-c", CHILD, label, str(out)])
+        deadline = time.monotonic() + 20.0
+        while not all((tmp_path / f"stopped.txt.{label}").exists() for label in ("sim_hardware", "shelf_1", "master", "recorder")):
+            assert time.monotonic() < deadline, "the stand-ins did not start"
+            time.sleep(0.05)
+        before = signal.getsignal(signal.SIGINT)
+        launcher.stop(grace_s=10.0)
+    finally:
+        # Left only if something failed before stop cleared them; in sessions of their own,
+        # they would otherwise outlive the test.
+        for _, proc in launcher.procs:
+            stop(proc)
     stopped = dict(line.split() for line in out.read_text().splitlines())
     assert set(stopped) == {"sim_hardware", "shelf_1", "master", "recorder"}
     # Each writes the time it was told to stop and then takes its moment: told after the others ended.
