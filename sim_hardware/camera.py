@@ -24,6 +24,8 @@ WALL_BGR = (70, 110, 150)  # assumption: varnished wooden drawer walls
 BACKGROUND_BGR = (40, 40, 40)  # below and around the drawer
 PIXEL_NOISE = 2.0  # assumption: sensor noise, grey levels (1 sigma)
 OCCLUSION_DEPTH_MM = 30.0  # assumption: a piece this far below the surrounding bed gets half the light
+DARKEST_LIGHT = 0.3  # assumption: the light a piece deep in a crater still gets (scattered off the walls)
+VISIBLE_LAYERS = 4  # assumption: pieces more layers than this under the surface cannot show through
 _POLY_SIDES = 10
 _BAND_MM = 2.0  # height band of one painter's batch (well under a piece's thickness)
 _BRIGHTNESS_STEP = 0.04  # brightness quantum of a batch (below what the HSV ranges resolve)
@@ -87,13 +89,12 @@ class StereoCamera:
         p = drawer.pieces
         top = p.z + p.thick / 2
         surface = drawer.surface()
-        # Pieces more than a few layers under the surface cannot show through the ones above.
-        visible = top >= drawer.surface_at(p.x, p.y) - 4 * np.median(p.thick)
+        visible = top >= drawer.surface_at(p.x, p.y) - VISIBLE_LAYERS * np.median(p.thick)
         r = max(1, int(round(OCCLUSION_DEPTH_MM / SURFACE_CELL_MM)))
         around = cv2.dilate(surface, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
         ix = np.clip((p.x / SURFACE_CELL_MM).astype(int), 0, surface.shape[1] - 1)
         iy = np.clip((p.y / SURFACE_CELL_MM).astype(int), 0, surface.shape[0] - 1)
-        light = np.clip(1 - 0.5 * (around[iy, ix] - top) / OCCLUSION_DEPTH_MM, 0.3, 1.0)
+        light = np.clip(1 - 0.5 * (around[iy, ix] - top) / OCCLUSION_DEPTH_MM, DARKEST_LIGHT, 1.0)
         i = np.flatnonzero(visible)
         ang = np.linspace(0, 2 * np.pi, _POLY_SIDES, endpoint=False)
         c, s = np.cos(p.theta[i])[:, None], np.sin(p.theta[i])[:, None]

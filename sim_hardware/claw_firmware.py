@@ -52,6 +52,8 @@ CLEARANCE_MM = 20.0  # assumption: tips above a drawer rim or the pan when trave
 WALL_MARGIN_MM = 15.0  # assumption: a drawer's wall and the jaws' own half-breadth around its inner outline
 PAN_DROP_MM = 30.0  # assumption: tips above the pan rim when the claw opens
 PAN_SCOOP_MM = 25.0  # assumption: tips dig this far below the pan rim to take herbs back
+SCOOP_MM_PER_G = 5.0  # assumption: the jaws open this much wider per gram to be taken back from the pan
+JAM_GIVE_MM = 10.0  # assumption: how far the claw pulls on a jammed drawer before it gives up
 TURNTABLE_DEG_PER_PACKET = 360.0 / 8  # assumption: eight packet holders on the turntable
 TURNTABLE_SPEED = 90.0  # deg/s (assumption)
 POUR_TILT_S = 1.5  # assumption: pan tilt servo, each way (calibrated with the above)
@@ -509,7 +511,7 @@ class ClawFirmware:
             yield from self._segment(hooked)
             if opening and d.jams > 0:
                 d.jams -= 1
-                yield 10.0 / DRAWER_PULL_SPEED + SETTLE_S  # pulls, the drawer does not give
+                yield JAM_GIVE_MM / DRAWER_PULL_SPEED + SETTLE_S  # pulls, the drawer does not give
                 raise FirmwareError(errors.DRAWER_JAMMED)
             pull = -kin.DRAWER_PULL_MM if opening else kin.DRAWER_PULL_MM
             yield trapezoid_time(pull, DRAWER_PULL_SPEED, AXIS_ACCEL["Y"]) + SETTLE_S
@@ -611,7 +613,7 @@ class ClawFirmware:
         def run():
             scoop = self._tip_platform(np.array(kin.PAN_XYZ) - np.array([0.0, 0.0, PAN_SCOOP_MM]))
             above = self._tip_platform(np.array(kin.PAN_XYZ) + np.array([0.0, 0.0, PAN_DROP_MM]))
-            width = float(np.clip(CLAW_MIN_W_MM + 5.0 * grams, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
+            width = float(np.clip(CLAW_MIN_W_MM + SCOOP_MM_PER_G * grams, CLAW_MIN_W_MM, CLAW_MAX_W_MM))
             yield from self._path(above, kin.GRASP_JOINTS, blend, claw=width)
             yield from self._wait_pan_free()
             if not blend:

@@ -35,6 +35,7 @@ def locate(left: np.ndarray, right: np.ndarray, k: Intrinsics, platform_xyz, joi
     world_to_cam = np.linalg.inv(camera_to_world)
     w, l = kin.DRAWER_INNER
     corners = np.array([drawer.to_world((x, y, BED_MM)) for x in (0.0, w) for y in (0.0, l)])
+    # The bed lies between the rim and the floor; the search runs 10 mm past the floor for the match's peak.
     depth_range = (camera_height - kin.DRAWER_RIM_MM, camera_height + 10.0)
     region = grasp_finder.image_region(corners, world_to_cam, k)
     # Only where the right camera sees the drawer too (its view is shifted by the disparity).
