@@ -16,7 +16,6 @@ change as it empties.
 Every model: `fit(samples)`, `width_for(grams, features) -> mm`, `update(sample)`, `r2`,
 `to_dict()` / `model_from_dict(d)` for the formulary database. Pure numpy.
 """
-import math
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass
 from typing import Callable
@@ -137,16 +136,14 @@ class LinearInterpolation(WidthModel):
         return {"points": [list(p) for p in self.points]}
 
 
-def _least_squares(samples) -> tuple[float, float, float]:
-    """Eq. 2 fitted to samples: (a, b, R² of the fit)."""
+def _least_squares(samples) -> tuple[float, float]:
+    """Eq. 2 fitted to samples: (a, b)."""
     g = np.array([s.grams for s in samples], float)
     w = np.array([s.width_mm for s in samples], float)
     if len(g) < 2 or np.ptp(g) == 0:
         raise ValueError("least squares needs two distinct grams values at least")
     a, b = np.polyfit(g, w, 1)
-    spread = float(((w - w.mean()) ** 2).sum())  # zero when every grasp had one width
-    fit = 1 - float(((w - (a * g + b)) ** 2).sum()) / spread if spread > 0 else math.nan
-    return float(a), float(b), fit
+    return float(a), float(b)
 
 
 class LeastSquares(WidthModel):
@@ -159,7 +156,7 @@ class LeastSquares(WidthModel):
         self.a, self.b = a, b
 
     def fit(self, samples):
-        self.a, self.b, _ = _least_squares(samples)
+        self.a, self.b = _least_squares(samples)
         return self
 
     def width_for(self, grams, features=None):
@@ -190,7 +187,7 @@ class IterativeRefinement(LeastSquares):
         for _ in range(iterations):
             r1_results = retrieval_round(self, retrieve, targets)
             r1 = r_squared(targets, [s.grams for s in r1_results])
-            candidate = LeastSquares(*_least_squares(r1_results)[:2])
+            candidate = LeastSquares(*_least_squares(r1_results))
             r2_results = retrieval_round(candidate, retrieve, targets)
             r2 = r_squared(targets, [s.grams for s in r2_results])
             self.rounds += r1_results + r2_results

@@ -170,6 +170,6 @@ def test_ours_stays_sound_over_a_cells_lifetime_of_grasps(fills):
     assert m.width_for(6.0, {"fill": 0.9, "bed_mm": 30.0}) == pytest.approx(30.0, abs=3.0)
 
 
-def test_least_squares_of_grasps_at_one_width_only_has_no_r_squared():
+def test_least_squares_of_grasps_at_one_width_only_gives_that_width():
     fitted = cal.LeastSquares().fit([GraspSample(40.0, g) for g in (5.0, 6.0, 7.0)])
     assert fitted.a == pytest.approx(0.0) and fitted.b == pytest.approx(40.0)
