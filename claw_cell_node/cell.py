@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from claw_cell_node.retrieval import Scan
-from dispense_common.errors import DeviceError
+from dispense_common.errors import CANCELLED, DeviceError
 from vision_node import kinematics as kin
 
 
@@ -116,7 +116,7 @@ class DriverClawCell:
 
     def _check_cancel(self) -> None:
         if self.cancel is not None and self.cancel.is_set():
-            raise DeviceError(40, "cancelled", command="claw cell")
+            raise DeviceError(CANCELLED, "cancelled", command="claw cell")
 
     def settle(self, group: str) -> None:
         self.groups[group].finish()
@@ -140,7 +140,7 @@ class DriverClawCell:
     def _scan_pose(self, drawer: str):
         xyz = kin.platform_for_scan(kin.DrawerSlot(self.slots[drawer]))
         if self.motion.high_scan:
-            xyz[2] = self.travel_z
+            xyz[2] = max(xyz[2], self.travel_z)
         return [float(v) for v in xyz], list(kin.SCAN_JOINTS)
 
     def _go_scan(self, drawer: str, wait: bool = True, xyz=None) -> None:
@@ -198,9 +198,17 @@ class DriverClawCell:
             # (dispense_tools/sim_claw_cell.py) lets the compute run while the claw places.
             self._go_scan(drawer)
             xyz, joints = self._scan_pose(drawer)
-            self._ahead = (drawer, self.locate(drawer, width_mm, xyz, joints, self.motion.roi_candidates,
-                                               self.grasped.get(drawer, [])))
-            self.last_scan = self._ahead[1]
+            try:
+                ahead = self.locate(drawer, width_mm, xyz, joints, self.motion.roi_candidates,
+                                    self.grasped.get(drawer, []))
+            except DeviceError:
+                # The grasp has succeeded and the claw holds its herbs: only the image is lost (a
+                # vision timeout, or EMPTY once the last pieces are up); the next scan takes its own
+                # and reports what the vision says then.
+                self._ahead = None
+            else:
+                self._ahead = (drawer, ahead)
+                self.last_scan = ahead
 
     def place(self) -> None:
         self._call("arm", lambda: self.driver.place(path=self._path()))

@@ -135,6 +135,14 @@ class ClawCellNode(DeviceNode):
         if self._server is not None:
             self._server.destroy()
             self._server = None
+        # The herb in progress is tied to this configuration's driver: kept, its drawer would stand
+        # open, and after a reconfigure its next packet would run on the closed backend.
+        with self._busy:
+            if self.packets.herb is not None:
+                try:
+                    self._put_away("the node is deactivating")
+                except DeviceError as exc:
+                    self.get_logger().error(f"deactivating: could not put the herb in progress away: {exc}")
         self.driver.set_telemetry(0)
 
     def on_telemetry(self, event):
@@ -161,9 +169,7 @@ class ClawCellNode(DeviceNode):
             return
         try:
             if idle():  # again, with the cell ours: a goal may have ended the herb meanwhile
-                self.get_logger().info(f"closing {self.packets.put_away()}: no packet of its herb came for "
-                                       f"{self.param('drawer_idle_close_s'):g} s")
-                self._raise_stranded()
+                self._put_away(f"no packet of its herb came for {self.param('drawer_idle_close_s'):g} s")
             # Cleared before a goal can take the cell: one that failed with herbs on the pan again
             # raises its fault after this, not before (a late clear would drop it).
             for reason, text in self.packets.recheck().items():
@@ -173,6 +179,10 @@ class ClawCellNode(DeviceNode):
                                       throttle_duration_sec=60.0)
         finally:
             self._busy.release()
+
+    def _put_away(self, why: str):
+        self.get_logger().info(f"closing {self.packets.put_away()}: {why}")
+        self._raise_stranded()
 
     def _raise_stranded(self):
         for reason, text in self.packets.stranded.items():

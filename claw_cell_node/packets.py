@@ -131,6 +131,10 @@ class PacketFiller:
                 raise DeviceError(INVALID_GOAL, f"goal {req.dose_id!r} for {req.drawer!r} (method {req.method!r}, "
                                                 f"{req.target_g} g within {req.threshold_g} g) is not one "
                                                 "this cell can serve")
+            if self.herb is not None and (req.first_packet or self.herb.drawer != req.drawer):
+                # The last herb's last packet never came here (it failed before it was sent): put it
+                # away before another drawer opens, and serve only if the claw let go of its pieces.
+                self.put_away()
             if self.stranded:
                 raise DeviceError(DEVICE_FAULT, "not dispensed: " + "; ".join(self.stranded.values()))
             model = self.model_for(req.herb_code, req.method)
@@ -140,11 +144,7 @@ class PacketFiller:
             # The goal's threshold is what the pharmacy accepts; ours aims tighter inside it.
             strategy = dataclasses.replace(strategy, threshold_g=min(req.threshold_g, strategy.threshold_g)
                                            if ours else req.threshold_g)
-            if req.first_packet or self.herb is None or self.herb.drawer != req.drawer:
-                if self.herb is not None:
-                    # The last herb's last packet never came here (it failed before it was sent):
-                    # put back what the claw holds of it and close its drawer before another opens.
-                    self._make_safe(req.dose_id)
+            if self.herb is None:
                 self._check_pan_empty(req)
                 feedback(PHASE_CHECKING_TAG)
                 tag = self.driver.read_tag(req.drawer)
@@ -250,14 +250,20 @@ class PacketFiller:
         if packet is None:
             return
         out.grasps = packet.grasps
+        if not out.poured:
+            try:
+                grams = self.driver.weigh().grams
+            except DeviceError as exc:
+                grams = packet.reading_g  # its last reading: nothing has left the pan since
+                out.error_msg += f"; the pan could not be weighed again ({exc})"
+            # Herbs weighed onto the pan and gone from it went into the packet: only its pour empties
+            # the pan (a removal takes back the excess alone), even when the failure came before
+            # the pour's end was seen (a status read while it poured).
+            if packet.reading_g > PAN_EMPTY_G >= grams:
+                out.poured, out.measured_g = True, packet.reading_g
         if out.poured:
             out.error_msg += f"; packet {req.packet_index} holds the {out.measured_g:.1f} g weighed for it"
             return
-        try:
-            grams = self.driver.weigh().grams
-        except DeviceError as exc:
-            grams = packet.reading_g  # its last reading: nothing has left the pan since
-            out.error_msg += f"; the pan could not be weighed again ({exc})"
         # Before this packet has weighed herbs onto the pan, a reading within the empty pan's band is
         # the load cell's noise, not grams of the packet.
         if grams > PAN_EMPTY_G or packet.reading_g > 0:

@@ -15,6 +15,7 @@ streaming camera that has sent no pair for image_timeout_s.
 import pathlib
 import threading
 import time
+import traceback
 
 import numpy as np
 import rclpy
@@ -203,10 +204,15 @@ class VisionNode(Node):
                            request.claw_width_mm, self._param("claw_breadth_mm"), box["lo"], box["hi"],
                            candidates=max(1, request.candidates),
                            avoid_xy=list(zip(request.avoid_drawer_xy_mm[0::2], request.avoid_drawer_xy_mm[1::2])))
-        except (RuntimeError, ValueError) as exc:
-            response.success, response.message = False, f"{request.drawer}: {exc}"
+        except Exception as exc:  # an OpenCV cv2.error too: unanswered, the claw would wait for a timeout
+            # What the camera or the image says is a RuntimeError or ValueError; anything else is a
+            # defect, named by its type and logged with where it came from.
+            expected = isinstance(exc, (RuntimeError, ValueError))
+            response.success = False
+            response.message = f"{request.drawer}: {exc}" if expected else \
+                f"{request.drawer}: {type(exc).__name__}: {exc}"
             response.no_herb_in_view = isinstance(exc, NoHerbInView)
-            self.get_logger().error(response.message)
+            self.get_logger().error(response.message if expected else f"{response.message}\n{traceback.format_exc()}")
             return response
         t = found.target
         response.success = True

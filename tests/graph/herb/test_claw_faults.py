@@ -26,14 +26,16 @@ def test_herbs_left_on_the_pan_take_the_claw_cell_out_of_service_until_it_is_emp
 
         def locate(*args):  # a new point of the drawer each time, as the camera would find them
             images.append(args)
-            if len(images) == 3 and camera_fails[0]:  # one grasp on the pan, the second in the claw
+            # From the image taken ahead after the second grasp: that one is only dropped, and the
+            # scan for the third grasp fails with two on the pan.
+            if len(images) >= 3 and camera_fails[0]:
                 raise vision_error("drawer_4", "drawer_4: camera capture failed: no answer")
             n = len(images)
             return Scan(35.0 + 35.0 * (n % 3), 45.0 + 40.0 * (n // 3 % 3), 1.0, 25.0)
         node.packets.locate = locate
         result = fill(node, "RX-A/0/0/0", 40.0)  # two grasps or more
         assert result.error_code == FillPacketWithHerb.Result.VISION_FAILED, result.error_msg
-        assert result.grasps == 1 and result.measured_g > 5.0 and result.container_tag == "DR-4"
+        assert result.grasps == 2 and result.measured_g > 5.0 and result.container_tag == "DR-4"
         assert "on the pan, not in packet 0" in result.error_msg
         assert node.state == DeviceStatus.FAULT and "the pan holds" in node.last_error
         assert node.last_error_code == errors.DEVICE_FAULT

@@ -1,8 +1,11 @@
-"""DriverClawCell: the next grasp's image taken on the way out of the drawer (ours' scan_ahead)."""
+"""DriverClawCell: the next grasp's image taken on the way out of the drawer (ours' scan_ahead), and
+where ours takes its images."""
 from types import SimpleNamespace
 
-from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, DriverClawCell
+from claw_cell_node.cell import OUR_MOTION, PAPER_MOTION, TRAVEL_Z, DriverClawCell
+from claw_cell_node.packets import vision_error
 from claw_cell_node.retrieval import Scan
+from vision_node import kinematics as kin
 
 
 class FakeDriver:
@@ -65,3 +68,40 @@ def test_the_paper_motion_scans_only_before_each_grasp():
     assert log[-2:] == ["grasp", "place"]
     cell.scan("d0", 55.0)
     assert log[-1] == ("locate", 55.0, 1)
+
+
+def test_a_failed_image_after_a_grasp_drops_the_image_not_the_grasp():
+    """The claw holds the grasp's herbs whatever the vision answers on the way out of the drawer
+    (a timeout, or EMPTY once the last pieces are up): the next scan takes its own image."""
+    log = []
+    answers = iter([Scan(10.0, 50.0, 1.0, 25.0), vision_error("d0", "no answer"), Scan(30.0, 50.0, 1.0, 25.0)])
+
+    def locate(drawer, width, xyz, joints, candidates, avoid):
+        log.append("locate")
+        answer = next(answers)
+        if isinstance(answer, Exception):
+            raise answer
+        return answer
+    cell = DriverClawCell(FakeDriver(log), locate, {"d0": 0}, OUR_MOTION)
+    cell.grasp("d0", cell.scan("d0", 55.0), 55.0)
+    cell.place()
+    assert cell.scan("d0", 20.0) == Scan(30.0, 50.0, 1.0, 25.0)
+    assert log == ["move", "locate", "grasp", "move", "locate", "place", "move", "locate"]
+
+
+def test_ours_scans_from_no_lower_than_the_travel_height_nor_the_papers_scan_pose():
+    """The top row's scan pose is above the travel height: lowered to it, the camera would see
+    only part of the drawer."""
+    slots = {f"d{s}": s for s in range(len(kin.DRAWER_COLUMNS_X) * len(kin.DRAWER_ROWS_FLOOR_Z))}
+    poses = {}
+    for motion in (PAPER_MOTION, OUR_MOTION):
+        def locate(drawer, width, xyz, joints, candidates, avoid, motion=motion):
+            poses[motion, drawer] = xyz
+            return Scan(70.0, 85.0, 1.0, 25.0)
+        cell = DriverClawCell(FakeDriver([]), locate, slots, motion)
+        for drawer in slots:
+            cell.scan(drawer, 55.0)
+    assert any(poses[PAPER_MOTION, d][2] > TRAVEL_Z for d in slots)  # the top row
+    for drawer in slots:
+        ours, paper = poses[OUR_MOTION, drawer], poses[PAPER_MOTION, drawer]
+        assert ours[2] >= TRAVEL_Z and ours[2] >= paper[2] and ours[:2] == paper[:2], drawer

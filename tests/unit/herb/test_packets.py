@@ -410,16 +410,17 @@ def test_herbs_left_on_the_pan_stop_the_cell_until_the_pan_is_emptied(cell):
 
 def test_a_claw_that_cannot_put_its_herbs_back_stops_the_cell_until_emptied(cell):
     filler, driver, _, _ = cell
-    filler.locate = failing_locate(2, packets.vision_error("d0", "d0: camera capture failed: no answer"))
-    returns = driver.return_to_drawer
+    places, returns = driver.place, driver.return_to_drawer
+
+    def stalls(**kwargs):  # on its way to the pan, the first grasp still in the claw
+        raise DeviceError(errors.STALL, "stall", command="PLACE")
 
     def jammed(drawer, **kwargs):
         raise DeviceError(errors.STALL, "stall", command="RETURN")
-    # Ours takes the next grasp's image on the way to the pan: the first grasp is still in the claw.
-    driver.return_to_drawer = jammed
+    driver.place, driver.return_to_drawer = stalls, jammed
     out = filler.fill(request(0, method="ours", threshold_g=0.8, target_g=30.0), threading.Event())
-    driver.return_to_drawer = returns
-    assert out.error_code == packets.VISION_FAILED and out.measured_g == 0.0
+    driver.place, driver.return_to_drawer = places, returns
+    assert out.error_code == errors.STALL and out.measured_g == 0.0
     assert "the claw still holds" in out.error_msg and "take them out of the claw" in filler.stranded["claw"]
     assert list(filler.stranded) == ["claw"]
     driver.backend.firmware.inject("claw_emptied")
@@ -480,3 +481,76 @@ def test_a_drawer_found_empty_at_the_first_grasp_records_no_grams(cell):
     assert out.error_code == errors.EMPTY and out.measured_g == 0.0 and out.grasps == 0, out
     assert 0.05 < driver.weigh().grams <= packets.PAN_EMPTY_G and filler.stranded == {}
     assert_safe(driver)
+
+
+def test_a_packet_whose_pour_was_not_seen_to_end_records_what_it_holds(cell, monkeypatch):
+    """Ours goes on while the pan pours; the controller's STATUS reply right after the pour has
+    begun is lost. The herbs are in the packet all the same: its record is not 0 g, not poured."""
+    filler, driver, _, _ = cell
+    status, lost = driver.status, []
+
+    def status_lost_once():
+        if lost:
+            lost.pop()
+            raise DeviceError(errors.TIMEOUT, "no reply within timeout", command="STATUS")
+        return status()
+    driver.status = status_lost_once
+    pour = DriverClawCell.pour
+    monkeypatch.setattr(DriverClawCell, "pour", lambda self, *a, **k: (lost.append(True), pour(self, *a, **k)))
+    out = filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event())
+    assert out.error_code == errors.TIMEOUT and out.poured, out.error_msg
+    in_packet = sum(p.grams for p in driver.backend.firmware.world.packets[0])
+    assert abs(out.measured_g - 9.4) <= 0.8 and out.measured_g == pytest.approx(in_packet, abs=0.3)
+    assert f"packet 0 holds the {out.measured_g:.1f} g weighed for it" in out.error_msg
+    assert filler.stranded == {} and pan_truth(driver) == 0.0
+    assert_safe(driver)
+
+
+def test_a_failed_image_ahead_of_the_next_packet_keeps_its_portion_in_the_claw(cell):
+    """The vision times out on the image taken after the next packet's portion is grasped (or sees
+    the drawer empty once its last pieces are up): that packet still weighs the portion first."""
+    filler, driver, _, logged = cell
+
+    def times_out_ahead(*args):
+        herb = filler.herb
+        if herb.result.packets[-1].finished and driver.status().holding > 0:
+            raise packets.vision_error("d0", "no answer")
+        return locate(*args)
+    filler.locate = times_out_ahead
+    first = filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event())
+    assert first.error_code == 0 and logged == [], (first.error_msg, logged)
+    assert filler.herb.prefetched is not None and driver.status().holding > 0
+    filler.locate = locate
+    last = filler.fill(request(1, method="ours", threshold_g=0.8), threading.Event())
+    assert last.error_code == 0 and abs(last.measured_g - 9.4) <= 0.8 and last.grasps >= 1, last.error_msg
+    assert_safe(driver)
+
+
+def another_herbs_first_packet():
+    other = default_drawers()[1]
+    return request(0, dose_id="RX-2/0/0/0", herb=other["herb"], herb_code="BEISHASHEN", drawer=other["id"],
+                   expected_tag=other["tag"], last_packet=True)
+
+
+def test_a_herb_whose_last_packet_never_came_keeps_its_refined_model_when_another_herb_comes(cell):
+    filler, driver, stored, _ = cell
+    assert filler.fill(request(0, method="ours", threshold_g=0.8), threading.Event()).error_code == 0
+    assert stored == []
+    out = filler.fill(another_herbs_first_packet(), threading.Event())
+    assert out.error_code == 0 and stored == [CODE], out.error_msg
+    assert_safe(driver)
+
+
+def test_another_herb_is_refused_while_the_claw_holds_pieces_of_the_last_it_could_not_put_back(cell):
+    filler, driver, _, _ = cell
+    assert filler.fill(request(0), threading.Event()).error_code == 0
+    driver.grasp("d0", 70.0, 85.0, 60.0)  # what the claw carries over to the next packet
+
+    def jammed(drawer, **kwargs):
+        raise DeviceError(errors.STALL, "stall", command="RETURN")
+    driver.return_to_drawer = jammed
+    opened, open_drawer = [], driver.open_drawer
+    driver.open_drawer = lambda drawer, **kwargs: (opened.append(drawer), open_drawer(drawer, **kwargs))[1]
+    out = filler.fill(another_herbs_first_packet(), threading.Event())
+    assert out.error_code == packets.DEVICE_FAULT and "take them out of the claw" in out.error_msg, out.error_msg
+    assert opened == [] and driver.status().open == "-" and "claw" in filler.stranded
