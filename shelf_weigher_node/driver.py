@@ -64,6 +64,12 @@ class PourResult:
 
 
 @dataclass(frozen=True)
+class TagReply:
+    tag: str  # the gallipot's identity tag
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class WeightSample:
     grams: float
     counts: int
@@ -122,7 +128,7 @@ class ShelfWeigherDriver(Device):
 
     def read_tag(self) -> str:
         """Tag of the gallipot at the current slot."""
-        return self.backend.request("TAG")["tag"]
+        return self._request("TAG", TagReply).tag
 
     def set_rates(self, sps: int | None = None, telemetry_hz: float | None = None,
                   idle_telemetry_hz: float | None = None) -> None:

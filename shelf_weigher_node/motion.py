@@ -1,9 +1,11 @@
 """Stepper speed profiles of the powder cell: trapezoid and the parabolic S-curve of the powder
 paper (§2.2.2, eqs. 6-11), in closed form.
 
-The shelf node plans and times moves with these functions and the simulated controller drives
-its physics with the same ones, so host and controller always agree on a move. Units: steps,
-seconds, steps/s. Pure: no ROS, no I/O.
+No node plans or times a move: each controller does its own (a MOVE names only the target and
+the profile, docs/serial_protocol.md). The simulated controllers (sim_hardware.stepper) drive
+their axes' physics with these profiles, and guide_move states the guide's calibration on the
+paper's Tables 2 and 4, which the tests check. Units: steps, seconds, steps/s. Pure: no ROS, no
+I/O.
 """
 import math
 from dataclasses import dataclass
@@ -29,11 +31,6 @@ GUIDE_RAMP_S = {TRAPEZOID: 0.464, SCURVE: 0.664}
 GALLIPOT_MM = (0.0, 192.0, 364.0, 547.0, 715.0, 894.0)
 # assumption: a shelf with more gallipots continues at the mean spacing of B..F (~17.5 cm).
 GALLIPOT_PITCH_MM = (GALLIPOT_MM[-1] - GALLIPOT_MM[1]) / (len(GALLIPOT_MM) - 2)
-
-
-def pulses_per_mm(radius_mm: float, step_angle_deg: float) -> float:
-    """Eq. 11: A = 360 deg / (2 pi r theta_e), pulses per unit of travel."""
-    return 360.0 / (2.0 * math.pi * radius_mm * step_angle_deg)
 
 
 def slot_positions_mm(n_gallipots: int) -> list[float]:
@@ -110,13 +107,6 @@ class Move:
                         np.where(t <= t3, v * (t - r) + s_t2,
                                  alpha / 12 * u**4 - beta / 6 * u**3 + v * u + s2))
 
-    def time_at(self, steps):
-        """Inverse of position(): the time at which `steps` have been travelled."""
-        if self.distance <= 0:
-            return np.zeros_like(np.asarray(steps, dtype=float))
-        t, s = table(self, min(1e-3, self.duration / 64))
-        return np.interp(steps, s, t)
-
     def _alpha_beta(self) -> tuple[float, float]:
         # Eqs. 6-7 with beta = alpha t2: v(t2) = alpha t2^3 / 6 must equal the cruise speed.
         alpha = 6.0 * self.v_peak / self.ramp_s**3
@@ -143,10 +133,6 @@ def plan_move(kind: str, distance: float, v_max: float, ramp_s: float) -> Move:
     return Move(kind, distance, v_peak, ramp_s * v_peak / v_max, 0.0)
 
 
-def move_duration(kind: str, distance: float, v_max: float, ramp_s: float) -> float:
-    return plan_move(kind, distance, v_max, ramp_s).duration
-
-
 def guide_move(kind: str, distance_mm: float) -> Move:
     """A move of the shelf's guide axis over distance_mm, as the controller runs it."""
     return plan_move(kind, abs(distance_mm) / GUIDE_MM_PER_STEP, GUIDE_STEP_HZ, GUIDE_RAMP_S[kind])
@@ -154,7 +140,7 @@ def guide_move(kind: str, distance_mm: float) -> Move:
 
 def table(move: Move, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Time-position table (seconds, steps) sampled every dt, ending exactly at the move's end:
-    what a pulse generator needs to emit the move."""
+    what a pulse generator needs to emit the move, and the grid of the simulated axes."""
     if dt <= 0:
         raise ValueError("dt must be positive")
     n = max(2, int(math.ceil(move.duration / dt)) + 1)

@@ -78,6 +78,9 @@ class ShelfWeigherNode(DeviceNode):
                                  lambda g: self.driver.span(g + self._spoon.zero_g), f"shelf {self.param('shelf')}",
                                  group)
         self._group = group
+        # Outlives a re-activation (a new sequence): a dose id sent again is answered with its
+        # outcome; after a restart of the process the journal answers instead.
+        self._finished: dict[str, DispenseOutcome] = {}
         self.sequence = None
         self._server = None
 
@@ -92,7 +95,7 @@ class ShelfWeigherNode(DeviceNode):
         self.sequence = DispenseSequence(self.driver, shelf=self.param("shelf"), slots=self.param("slots"),
                                          bring_bowl=self._bring_bowl, release_bowl=self._release_bowl,
                                          learner_file=self._learner_file, log=self.get_logger(),
-                                         journal=self.journal, spoon=self._spoon)
+                                         journal=self.journal, spoon=self._spoon, finished=self._finished)
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
         self.clear_fault("platform", f"shelf {self.param('shelf')}: homed again, its platform in")
@@ -174,11 +177,12 @@ class ShelfWeigherNode(DeviceNode):
             wrapped = _wait(handle.get_result_async(), max(0.0, deadline - time.monotonic()), cancel)
             if wrapped is None:
                 handle.cancel_goal_async()
-        if cancel.is_set():
-            if handle is not None and handle.accepted:
-                # The lift may have arrived as the cancel came (too late to cancel its goal): it
-                # would hold here until its hold timeout, keeping the bowl from every other shelf.
+            if wrapped is None or cancel.is_set():
+                # The lift may have arrived as the wait ended or the cancel came (too late to cancel
+                # its goal): it would hold here until its hold timeout, keeping the bowl from every
+                # other shelf.
                 self._release_bowl(dose_id, "", 0.0)
+        if cancel.is_set():
             raise SequenceError(Result.CANCELLED, "cancelled while waiting for the lift")
         if handle is None or not handle.accepted:
             raise SequenceError(Result.LIFT_UNAVAILABLE, "lift refused to bring the bowl")
@@ -232,13 +236,14 @@ class ShelfWeigherNode(DeviceNode):
         with self._busy:  # one spoon, one goal at a time; later goals wait their turn
             self.set_busy(True)
             try:
-                refused = self.scale.refusal()
-                outcome = (DispenseOutcome(errors.LOADCELL_FAULT, refused) if refused
-                           else self.sequence.run(request, feedback, cancel))
+                # A dose begun already is answered with its outcome even while the shelf is out of
+                # service: refused, a dose that reached the bowl would be recorded as not dispensed.
+                outcome = (self.sequence.answered_before(request) or self._refusal()
+                           or self.sequence.run(request, feedback, cancel))
             finally:
                 self.set_busy(False)
             if not outcome.platform_in:
-                # Out of service until homed again; its platform state says "not homed"
+                # Out of service until homed again (_refusal); its platform state says "not homed"
                 # meanwhile, which keeps the lift from leaving (lift_node).
                 self.homed = False
                 self.raise_fault("platform", DEVICE_FAULT, outcome.error_msg)
@@ -248,6 +253,17 @@ class ShelfWeigherNode(DeviceNode):
                         device_time_s=outcome.device_time_s, container_tag=outcome.container_tag,
                         overshoot_recorded=outcome.overshoot, retries=outcome.retries)
         return self.end_goal(goal_handle, result)
+
+    def _refusal(self) -> DispenseOutcome | None:
+        """Why no dose may start now, None when one may: the master sends a shelf out of service
+        nothing, but a goal sent to it by hand is refused here."""
+        platform = self.fault_text("platform")
+        if platform:
+            # The sequence would home the mechanism, which a person was told to free by hand.
+            return DispenseOutcome(DEVICE_FAULT, f"not dispensed, the platform fault of shelf "
+                                                 f"{self.param('shelf')} stands: {platform}")
+        refused = self.scale.refusal()
+        return DispenseOutcome(errors.LOADCELL_FAULT, refused) if refused else None
 
 
 def wait_for(ready, timeout_s: float, cancel: threading.Event | None) -> bool:

@@ -23,6 +23,7 @@ from dispense_common import errors
 from dispense_common.errors import DeviceError
 from dispense_common.journal import is_dose_id
 from dispense_common.logs import log_at
+from shelf_weigher_node import motion
 from shelf_weigher_node.discharge import CoarseFine, ConstantSpeed, InflightLearner
 from shelf_weigher_node.learner_file import LearnerFile
 
@@ -84,7 +85,7 @@ class DispenseOutcome:
 class DispenseSequence:
     def __init__(self, driver, shelf: int, slots: int, bring_bowl: Callable, release_bowl: Callable,
                  learner_file: LearnerFile | None = None, log=None, move_timeout_s: float = 60.0,
-                 journal=None, spoon=None):
+                 journal=None, spoon=None, finished: dict[str, DispenseOutcome] | None = None):
         self.driver = driver
         self.shelf = shelf
         self.slots = slots
@@ -97,7 +98,9 @@ class DispenseSequence:
         self.move_timeout_s = move_timeout_s
         self.journal = journal  # dispense_common.journal.DoseJournal, or None: memory only
         self.spoon = spoon  # shelf_weigher_node.spoon.SpoonWatch (the resting spoon's zero), or None
-        self.finished: dict[str, DispenseOutcome] = {}
+        # The outcome of each dose this node finished, by dose id; the node passes its own, so
+        # that it outlives a re-activation, which builds a new sequence.
+        self.finished = {} if finished is None else finished
         self.last_summary = ""
         self.weight_stable = True
 
@@ -121,14 +124,24 @@ class DispenseSequence:
             return self.driver.home().t
 
     # -- the sequence -------------------------------------------------------------------
-    def run(self, req: DispenseRequest, feedback: Callable[[int, str, float], None],
-            cancel: threading.Event) -> DispenseOutcome:
+    def answered_before(self, req: DispenseRequest) -> DispenseOutcome | None:
+        """The outcome of a dose id this shelf has begun already (a goal sent again), None for
+        a new one. Moves nothing, so it holds even while the shelf could not start a dose."""
         if req.dose_id in self.finished:
-            return self.finished[req.dose_id]
+            # Whether the platform is in was said when the dose ended (and raised then), and the
+            # shelf may have been homed since.
+            return dataclasses.replace(self.finished[req.dose_id], platform_in=True)
         if self.journal is not None and req.dose_id in self.journal:
             return DispenseOutcome(OUTCOME_UNKNOWN, f"{req.dose_id} was started before shelf "
                                    f"{self.shelf}'s node restarted; whether it reached the bowl is "
                                    "unknown, so it is not dispensed again: check the bowl")
+        return None
+
+    def run(self, req: DispenseRequest, feedback: Callable[[int, str, float], None],
+            cancel: threading.Event) -> DispenseOutcome:
+        before = self.answered_before(req)
+        if before is not None:
+            return before
         out = DispenseOutcome()
         step = _Steps(self, req, out, feedback, cancel)
         try:
@@ -202,6 +215,8 @@ class _Steps:
             raise SequenceError(INVALID_GOAL, f"target {r.target_g!r} g is not a positive weight")
         if r.controller not in ("ours", "paper"):
             raise SequenceError(INVALID_GOAL, f"controller {r.controller!r}: use ours or paper")
+        if r.profile not in motion.PROFILES:
+            raise SequenceError(INVALID_GOAL, f"profile {r.profile!r}: use {' or '.join(motion.PROFILES)}")
 
     def move(self, slot: int) -> None:
         """Move the guide; a stall, or a guide that lost its home in an earlier failure, homes
@@ -226,6 +241,7 @@ class _Steps:
             return
 
     def rehome(self, cause: DeviceError, slot: int) -> None:
+        resumed = self.phase  # moving to a gallipot or returning to the lift
         self.enter(PHASE_HOMING)
         try:
             self.took(self.driver.home(cancel=self.cancel).t)
@@ -236,7 +252,7 @@ class _Steps:
                 raise SequenceError(errors.STALL, f"shelf {self.seq.shelf}: the guide stalled moving to "
                                                   f"slot {slot} and homing failed too ({exc})") from exc
             raise
-        self.enter(PHASE_MOVING)
+        self.enter(resumed)
 
     def check_spoon_empty(self) -> None:
         grams = self.driver.status().grams - (self.seq.spoon.zero_g if self.seq.spoon is not None else 0.0)

@@ -81,10 +81,6 @@ class LiftFirmware(FirmwareCore):
         return self.start(AxisJob(req_id, "MOVE", self._t, [lambda: self.axis.plan_move(k, profile)],
                                   {"shelf": str(k), "mm": f"{self.axis.nominal_steps(k) * mm:.2f}"}))
 
-    def _check_idle(self) -> None:
-        if self._job is not None:
-            raise FirmwareError(errors.BUSY, f"busy with {self._job.name}")
-
     def inject(self, kind: str, **params) -> None:
         if kind == "stall":
             self.axis.inject_stall(params.get("extra_load_n", 500.0), params.get("moves", 1))

@@ -162,6 +162,8 @@ class ShelfFirmware(FirmwareCore):
                 "grams": f"{self.cell.sample()[1]:.2f}", "err": str(self._last_error)}
 
     def _cmd_home(self, req_id, args):
+        self._check_idle()
+
         def guide_home():
             return self.guide.plan_home()
         return self.start(AxisJob(req_id, "HOME", self._t, [self._retract_plan(home=True), guide_home],
@@ -287,10 +289,6 @@ class ShelfFirmware(FirmwareCore):
         if slot in self.unreadable:
             raise FirmwareError(errors.TAG_UNREADABLE)
         return {"tag": self.tags[self.placement[slot - 1]], "slot": str(slot)}
-
-    def _check_idle(self) -> None:
-        if self._job is not None:
-            raise FirmwareError(errors.BUSY, f"busy with {self._job.name}")
 
     # --- faults (simulation only) -------------------------------------------------------
     def inject(self, kind: str, **params) -> None:

@@ -163,9 +163,7 @@ class StepperAxis:
                  watch: int | None = None, early_steps: float = 0.0) -> _Segment:
         """Simulate one move: stall, then the first of watched switch / end switch."""
         p = self.p
-        n = max(2, int(math.ceil(move.duration / _GRID_S)) + 1)
-        t = np.linspace(0.0, move.duration, n)
-        s = move.position(t)
+        t, s = motion.table(move, _GRID_S)
         v_mm = move.velocity(t) * p.mm_per_step
         a_m = move.acceleration(t) * p.mm_per_step / 1000.0
         extra = self.extra_load_n
@@ -184,9 +182,11 @@ class StepperAxis:
             on = np.nonzero(self.switch_at(watch, x) & (move.distance - s > early_steps))[0]
             if len(on):
                 stops.append((on[0], "switch"))
-        ends = np.nonzero((x <= p.end_mm[0]) | (x >= p.end_mm[1]))[0]
+        # Only the end switch ahead stops a move: one backing off an end switch starts on it.
+        end = "end_min" if direction < 0 else "end_max"
+        ends = np.nonzero(x <= p.end_mm[0] if direction < 0 else x >= p.end_mm[1])[0]
         if len(ends):
-            stops.append((ends[0], "end_min" if x[ends[0]] <= p.end_mm[0] else "end_max"))
+            stops.append((ends[0], end))
         if stops:
             i, kind = min(stops)
             self._cut(seg, i, kind)
@@ -259,12 +259,16 @@ class StepperAxis:
             if j == start:  # leaving the start slot, its switch must open
                 if seg.grid_x.size and bool(self.switch_at(j, seg.grid_x[-1])):
                     return errors.STALL
-            elif not (seen & expected_closed).any():
+            elif not (seen & expected_closed).any() or (seen & ~expected_closed).any():
+                # Passed on schedule means closed as the count reached it and open again as the
+                # count left it: one still closed then is a carriage jammed on or just past it.
                 return errors.STALL
         return errors.LIMIT_SWITCH_FAULT if between else errors.STALL
 
     def plan_home(self) -> "AxisRun":
-        """Seek switch 0 from the positive side at home speed, then centre on it."""
+        """Seek switch 0 from the positive side at home speed, then centre on it. An axis that
+        reaches its min end switch first started past switch 0: it backs off through switch 0's
+        window, no further (the platform must not run out over the lift), and seeks it from there."""
         p = self.p
         run = AxisRun(self, motion.TRAPEZOID, homing=True)
         ramp = {k: 0.02 for k in motion.PROFILES}  # assumption: home speed is below pull-in
@@ -288,13 +292,20 @@ class StepperAxis:
                 return run.fail(errors.LIMIT_SWITCH_FAULT, f"{p.name} home switch stuck closed", steps=steps, x=x)
         travel = p.end_mm[1] - p.end_mm[0] + 10.0
         seg = leg(-travel, 0)
+        if seg.stop_kind == "end_min":
+            back_off = p.switches_mm[0] + w + p.early_mm - p.end_mm[0]
+            seg = leg(back_off, 0)
+            if seg.stop_kind != "switch":
+                run.limit = "min"
+                return run.fail(errors.LIMIT_SWITCH_FAULT, f"{p.name} home switch not found (backed off "
+                                f"{back_off:.1f} mm from the min end switch)", steps=steps, x=x, lost_home=True)
         if seg.stop_kind.startswith("end"):
             return run.end_switch(seg, text=f"{p.name} home switch not found")
         if seg.stop_kind != "switch":
             return run.fail(errors.STALL, f"{p.name} never reached its home switch", steps=steps, x=x)
         # The switch closes at its window's edge; from there the centre is one half-width on.
-        steps = self.nominal_steps(0) + round(w / p.mm_per_step)
-        seg = leg(-w, None)
+        steps = self.nominal_steps(0) - seg.direction * round(w / p.mm_per_step)
+        seg = leg(seg.direction * w, None)
         steps_end = self.nominal_steps(0)
         if not self.switch_at(0, x):
             return run.fail(errors.LIMIT_SWITCH_FAULT, f"{p.name} home switch open after homing", steps=steps_end, x=x)
@@ -500,9 +511,14 @@ class FirmwareCore:
             raise FirmwareError(errors.ESTOP)
         return command(req_id, args)
 
-    def start(self, job: Job) -> dict[str, str]:
+    def _check_idle(self) -> None:
+        """BUSY while a long command runs. A command calls it before it builds its job too: planning
+        a job can act on the mechanism (planning a platform move stops the gallipot's feed)."""
         if self._job is not None:
             raise FirmwareError(errors.BUSY, f"busy with {self._job.name}")
+
+    def start(self, job: Job) -> dict[str, str]:
+        self._check_idle()
         self._job = job
         return {}
 

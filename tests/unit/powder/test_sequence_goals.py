@@ -11,8 +11,8 @@ import pytest
 from dispense_common import errors
 from dispense_common.errors import DeviceError
 from shelf_weigher_node.driver import ShelfWeigherDriver
-from shelf_weigher_node.sequence import (INVALID_GOAL, LIFT_SLOT, OUTCOME_UNKNOWN, PHASE_POURING, DispenseRequest,
-                                         DispenseSequence)
+from shelf_weigher_node.sequence import (INVALID_GOAL, LIFT_SLOT, OUTCOME_UNKNOWN, PHASE_HOMING, PHASE_POURING,
+                                         PHASE_RETURNING, PHASE_WAITING_FOR_LIFT, DispenseRequest, DispenseSequence)
 
 from .conftest import make_shelf
 
@@ -59,6 +59,46 @@ def test_a_goal_without_a_usable_dose_id_is_refused_before_anything_moves(dose_i
     out = seq.run(DispenseRequest(dose_id, "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
     assert out.error_code == INVALID_GOAL and "dose id" in out.error_msg, out.error_msg
     assert fw.guide.x == at
+
+
+def test_a_goal_with_an_unknown_profile_is_refused_before_anything_moves():
+    fw, backend = make_shelf()
+    seq = DispenseSequence(ShelfWeigherDriver(backend), shelf=1, slots=5, bring_bowl=lambda *a: None,
+                           release_bowl=lambda *a: None)
+    seq.home()
+    at = fw.guide.x
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2, profile="linear"), lambda *a: None,
+                  threading.Event())
+    assert out.error_code == INVALID_GOAL and "profile 'linear'" in out.error_msg, out.error_msg
+    assert fw.guide.x == at
+
+
+def test_a_malformed_tag_reply_is_a_bad_frame_not_an_internal_error():
+    fw, backend = make_shelf()
+    fw.commands["TAG"] = lambda req_id, args: {"slot": "5"}  # the tag lost on the way
+    seq = DispenseSequence(ShelfWeigherDriver(backend), shelf=1, slots=5, bring_bowl=lambda *a: None,
+                           release_bowl=lambda *a: None)
+    seq.home()
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), lambda *a: None, threading.Event())
+    assert out.error_code == errors.BAD_FRAME and "lacks field 'tag'" in out.error_msg, out.error_msg
+
+
+def test_homing_after_a_stall_on_the_way_back_to_the_lift_resumes_returning():
+    fw, backend = make_shelf()
+    phases = []
+
+    def feedback(phase, name, grams):
+        if phase == PHASE_RETURNING and PHASE_HOMING not in phases:
+            fw.inject("stall", axis="guide", extra_load_n=500.0)
+        if not phases or phases[-1] != phase:
+            phases.append(phase)
+    seq = DispenseSequence(ShelfWeigherDriver(backend), shelf=1, slots=5, bring_bowl=lambda *a: None,
+                           release_bowl=lambda *a: True)
+    seq.home()
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, 0.2), feedback, threading.Event())
+    assert out.error_code == 0 and out.retries == 1, out.error_msg
+    i = phases.index(PHASE_HOMING)
+    assert phases[i - 1:i + 3] == [PHASE_RETURNING, PHASE_HOMING, PHASE_RETURNING, PHASE_WAITING_FOR_LIFT], phases
 
 
 def test_a_test_weight_left_in_the_spoon_is_named_and_never_reaches_the_bowl():

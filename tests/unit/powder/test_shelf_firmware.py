@@ -277,3 +277,20 @@ def test_inject_rejects_unknown_faults(shelf):
     fw, _ = shelf
     with pytest.raises(ValueError):
         fw.inject("meteor")
+
+
+def test_home_sent_while_a_dose_runs_is_busy_and_leaves_the_dose_alone():
+    # Planning a HOME's retract stops the gallipot's feed into the spoon: a HOME refused must plan nothing.
+    def dose(home_meanwhile: bool):
+        fw, s = make_shelf(seed=3)
+        at_gallipot(s)
+        fw.handle(1, "DOSE", {"target": "2.0", "mode": "constant", "dose": "d"})
+        events = fw.tick(1.0)
+        if home_meanwhile:
+            with pytest.raises(FirmwareError) as exc:
+                fw.handle(2, "HOME", {})
+            assert exc.value.code == errors.BUSY
+        events += fw.tick(60.0)
+        return [e for e in events if e.kind in ("done", "error")], fw.truth()
+
+    assert dose(home_meanwhile=True) == dose(home_meanwhile=False)

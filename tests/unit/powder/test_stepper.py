@@ -5,11 +5,11 @@ import pytest
 from dispense_common import errors
 from dispense_common.errors import FirmwareError
 from shelf_weigher_node import motion
-from sim_hardware.stepper import GUIDE, StepperAxis
+from sim_hardware.stepper import GUIDE, PLATFORM, StepperAxis
 
 
-def homed_axis(**kwargs) -> StepperAxis:
-    axis = StepperAxis(GUIDE, **kwargs)
+def homed_axis(params=GUIDE, **kwargs) -> StepperAxis:
+    axis = StepperAxis(params, **kwargs)
     run = axis.plan_home()
     assert run.error is None
     run.commit()
@@ -108,11 +108,28 @@ def test_stuck_closed_start_switch_is_found_on_arrival():
     assert run.error == errors.LIMIT_SWITCH_FAULT and "stuck closed" in run.text
 
 
-def test_homing_with_a_dead_home_switch_ends_on_the_end_switch():
+def test_homing_with_a_dead_home_switch_fails_at_the_min_end_switch():
     axis = StepperAxis(GUIDE, start_mm=300.0)
     axis.inject_stuck(0, closed=False)
     run = axis.plan_home()
     assert run.error == errors.LIMIT_SWITCH_FAULT and run.limit == "min"
+
+
+@pytest.mark.parametrize("params, start_mm", [(PLATFORM, -2.5), (GUIDE, -10.0)])
+def test_homing_from_past_the_home_switch_backs_off_the_min_end_and_centres_on_it(params, start_mm):
+    axis = StepperAxis(params, start_mm=start_mm)
+    run = axis.plan_home()
+    run.commit()
+    assert run.error is None, run.text
+    assert axis.homed and axis.steps == 0 and abs(axis.x) < 0.5
+
+
+def test_homing_backs_off_the_min_end_no_further_than_the_home_switch():
+    axis = StepperAxis(PLATFORM, start_mm=-2.5)
+    axis.inject_stuck(0, closed=False)
+    run = axis.plan_home()
+    assert run.error == errors.LIMIT_SWITCH_FAULT and run.limit == "min" and "not found" in run.text
+    assert run.end_x < PLATFORM.switches_mm[0] + PLATFORM.switch_half_width_mm + PLATFORM.early_mm + 0.5
 
 
 def test_homing_from_anywhere_centres_on_a():
@@ -129,3 +146,14 @@ def test_estop_mid_move_stops_there_unhomed():
     run.commit()
     assert run.error == errors.ESTOP and not axis.homed
     assert 0.0 < axis.x < GUIDE.switches_mm[5]
+
+
+def test_a_jam_just_past_an_intermediate_switch_is_a_stall_not_a_switch_fault():
+    # Slots close enough for the jam (where the pull-out force runs out, early in the move) to
+    # fall just past the switch in between; the target's switch is sound.
+    close = dataclasses.replace(GUIDE, switches_mm=(0.0, 56.0, 112.0), end_mm=(-15.0, 142.0))
+    axis = homed_axis(params=close)
+    axis.inject_stall(extra_load_n=12.8)
+    run = axis.plan_move(2, motion.TRAPEZOID)
+    assert run.error == errors.STALL, run.text
+    assert 0.0 < run.end_x - (56.0 + GUIDE.switch_half_width_mm) < 2.0  # just past it, its switch open
