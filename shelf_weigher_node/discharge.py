@@ -65,12 +65,20 @@ class StableReading:
         return sum(g for _, g in self._samples) / len(self._samples) if self._samples else math.nan
 
 
+PAPER_RATE_HZ = 100.0  # powder paper §4: the discharge motor at 100 Hz
+# What CoarseFine assumes of a powder before it has taught anything (InflightLearner's defaults):
+# the safe side, cutting early. A long lead, and for the fresh rate the element's geometric
+# maximum at the 400 Hz motor limit (assumption: 15 x 8 mm pocket, ~1.1 mm per tooth, 16 teeth/s,
+# 0.7 g/mL).
+COLD_LEAD_S, COLD_INFLIGHT_S, COLD_FRESH_G_PER_S = 3.0, 0.5, 1.5
+
+
 class ConstantSpeed:
     """Powder paper Fig. 27: constant speed until the reading reaches the target."""
 
     name = "constant"
 
-    def __init__(self, target_g: float, rate_hz: float = 100.0):
+    def __init__(self, target_g: float, rate_hz: float = PAPER_RATE_HZ):
         self.target_g = target_g
         self.rate_hz = rate_hz
         self.done = False
@@ -171,8 +179,8 @@ class CoarseFine:
     MIN_BURST_S, MAX_BURST_S = 0.2, 2.0
 
     def __init__(self, target_g: float, coarse_hz: float = 400.0, fine_hz: float = 25.0,
-                 fine_g: float = 0.15, lead_s: float = 3.0, inflight_s: float = 0.5,
-                 fresh_g_per_s: float = 1.5, settle_s: float = 0.3, tolerance_g: float = 0.03,
+                 fine_g: float = 0.15, lead_s: float = COLD_LEAD_S, inflight_s: float = COLD_INFLIGHT_S,
+                 fresh_g_per_s: float = COLD_FRESH_G_PER_S, settle_s: float = 0.3, tolerance_g: float = 0.03,
                  max_topups: int = 4, window_s: float = 0.6, band_g: float = 0.02):
         self.target_g = target_g
         self.small = target_g < self.SMALL_DOSE_G
@@ -343,11 +351,8 @@ class InflightLearner:
     flow) and the fresh coarse rate. to_dict/from_dict for the node's storage
     (shelf_weigher_node.learner_file)."""
 
-    def __init__(self, gain: float = 0.3, default_lead_s: float = 3.0, default_inflight_s: float = 0.5,
-                 default_fresh_g_per_s: float = 1.5):
-        # The defaults err on the safe side (cut early): a long lead, and for the fresh rate the
-        # element's geometric maximum at the 400 Hz motor limit (assumption: 15 x 8 mm pocket,
-        # ~1.1 mm per tooth, 16 teeth/s, 0.7 g/mL).
+    def __init__(self, gain: float = 0.3, default_lead_s: float = COLD_LEAD_S,
+                 default_inflight_s: float = COLD_INFLIGHT_S, default_fresh_g_per_s: float = COLD_FRESH_G_PER_S):
         self.gain = gain
         self.default = {"lead_s": default_lead_s, "inflight_s": default_inflight_s,
                         "fresh_g_per_s": default_fresh_g_per_s}

@@ -24,7 +24,7 @@ from dispense_common.errors import DeviceError
 from dispense_common.journal import is_dose_id
 from dispense_common.logs import log_at
 from shelf_weigher_node import motion
-from shelf_weigher_node.discharge import CoarseFine, ConstantSpeed, InflightLearner
+from shelf_weigher_node.discharge import PAPER_RATE_HZ, CoarseFine, ConstantSpeed, InflightLearner
 from shelf_weigher_node.learner_file import LearnerFile
 
 # Mirrors dispense_msgs/action/DispenseFromGallipot.action.
@@ -35,7 +35,6 @@ PHASE_NAMES = ["moving", "checking tag", "extending", "discharging", "retracting
 DEVICE_FAULT, LIFT_UNAVAILABLE, OUT_OF_TOLERANCE, INVALID_GOAL, OUTCOME_UNKNOWN = 50, 51, 52, 53, 55
 
 LIFT_SLOT = 0  # position A, in front of the lifting platform (powder paper Table 2)
-PAPER_RATE_HZ = 100.0  # powder paper §4: discharge motor at 100 Hz
 # Below this a spoon reading is load-cell noise, not powder (five times the 0.01 g resolution of
 # powder paper §2.2.2).
 SPOON_EMPTY_G = 0.05

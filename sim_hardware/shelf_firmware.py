@@ -8,6 +8,7 @@ runs is refused with BUSY. DOSE runs a controller from shelf_weigher_node.discha
 cell's samples at the HX711 rate, inside the controller, as the paper's Arduino does.
 """
 import collections
+import inspect
 import math
 from dataclasses import dataclass, replace
 
@@ -30,6 +31,12 @@ TARE_TIMEOUT_S = 5.0  # assumption: a reading that has not settled in 5 s is a f
 FINAL_SETTLE_MAX_S = 10.0  # assumption: longest wait for the settled reading a DOSE reports
 EMPTY_GAIN_G = 0.05  # a rise smaller than this is not weight gain (several noise sigmas)
 COUPLER_TOLERANCE_MM = 2.0  # powder paper §3.2: under 2 mm error the coupler drives the base
+# What DOSE takes of CoarseFine's tuning (the host's InflightLearner sends the learnt ones), and
+# the range each may take on the wire; one left out takes the controller's own default.
+_COARSE_FINE_DEFAULTS = {k: v.default for k, v in inspect.signature(discharge.CoarseFine).parameters.items()}
+_COARSE_FINE_RANGES = {"fine_hz": (1.0, GEOMETRY.max_step_hz), "fine_g": (0.0, 50.0), "lead_s": (0.0, 30.0),
+                       "inflight_s": (0.0, 30.0), "fresh_g_per_s": (0.0, 50.0), "settle_s": (0.0, 30.0),
+                       "tolerance_g": (0.0, 5.0)}
 
 
 @dataclass
@@ -240,18 +247,13 @@ class ShelfFirmware(FirmwareCore):
             raise FirmwareError(errors.BAD_ARGUMENT, "missing dose=")
         limit = GEOMETRY.max_step_hz
         if mode == discharge.ConstantSpeed.name:
-            controller = discharge.ConstantSpeed(target, arg_float(args, "rate_hz", 100.0, 1.0, limit))
+            rate = arg_float(args, "rate_hz", discharge.PAPER_RATE_HZ, 1.0, limit)
+            controller = discharge.ConstantSpeed(target, rate)
         else:
+            tuning = {k: arg_float(args, k, _COARSE_FINE_DEFAULTS[k], lo, hi) for k, (lo, hi) in _COARSE_FINE_RANGES.items()}
             controller = discharge.CoarseFine(
-                target, coarse_hz=arg_float(args, "rate_hz", limit, 1.0, limit),
-                fine_hz=arg_float(args, "fine_hz", 25.0, 1.0, limit),
-                fine_g=arg_float(args, "fine_g", 0.15, 0.0, 50.0),
-                lead_s=arg_float(args, "lead_s", 3.0, 0.0, 30.0),
-                inflight_s=arg_float(args, "inflight_s", 0.5, 0.0, 30.0),
-                fresh_g_per_s=arg_float(args, "fresh_g_per_s", 1.5, 0.0, 50.0),
-                settle_s=arg_float(args, "settle_s", 0.3, 0.0, 30.0),
-                tolerance_g=arg_float(args, "tolerance_g", 0.03, 0.0, 5.0),
-                max_topups=arg_int(args, "max_topups", 4, 0, 50))
+                target, coarse_hz=arg_float(args, "rate_hz", limit, 1.0, limit), **tuning,
+                max_topups=arg_int(args, "max_topups", _COARSE_FINE_DEFAULTS["max_topups"], 0, 50))
         # Named apart from the host side's timeout_s (how long the host waits for the reply).
         no_gain_s = arg_float(args, "no_gain_s", 10.0, 0.5, 600.0)
         max_s = arg_float(args, "max_s", 600.0, 1.0, 3600.0)
