@@ -254,6 +254,7 @@ class Formulary:
         self._aliases = _aliases(medicines)
         self._rules = sorted(rules, key=lambda r: r.id)
         self._layout = _load_layout(self._data_dir)
+        self._packets = _load_packets(self._data_dir)
         self._db = open_database(path)
         self._db.executescript(f"BEGIN; {_SCHEMA} COMMIT;")
         with transaction(self._db):
@@ -333,6 +334,11 @@ class Formulary:
         if row is None:
             raise KeyError(container_id)
         return _container_from_row(row)
+
+    def packets(self, cell: str) -> int | None:
+        """How many packets a herb cell fills at once (its turntable's holders); None for a
+        powder cell, whose bowl takes every dose."""
+        return self._packets.get(cell)
 
     def stock(self, container_id: str) -> float:
         return self.container(container_id).stock_g
@@ -717,6 +723,24 @@ def _load_layout(data_dir: pathlib.Path) -> dict[str, tuple[str, Container]]:
                                      f"{data_dir}: give each further cell a namespace of its own")
             layout[box.id] = (path.name, box)
     return layout
+
+
+# assumption: the example cell's turntable has eight packet holders (sim_hardware/claw_firmware.py)
+DEFAULT_PACKETS = 8
+
+
+def _load_packets(data_dir: pathlib.Path) -> dict[str, int]:
+    """Each herb cell's packet holders, by cell name (`packets` in its cell file)."""
+    packets = {}
+    for path in cell_files(data_dir):
+        doc = _read_yaml(path)
+        if doc["form"] != "raw_herbs":
+            continue
+        n = doc.get("packets", DEFAULT_PACKETS)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise FormularyError(f"{path.name}: packets {n!r} must be a whole number of packet holders, 1 or more")
+        packets[doc["cell"]] = n
+    return packets
 
 
 def _differences(listed: Container, recorded: Container) -> list[tuple[str, object, object]]:

@@ -338,7 +338,7 @@ def _take_from_stock(lines: list[safety.Line], rx: Prescription, formulary: Form
         return [], missing + [Problem(
             safety.NOT_AVAILABLE, f"every {cell_word} that stocks these items is offline "
             f"({', '.join(cells)}); send it again when one is back", present[0].written)]
-    tries = [(cell, *_take_in_cell(present, boxes, cell, rx, reserved)) for cell in online]
+    tries = [(cell, *_take_in_cell(present, boxes, cell, rx, reserved, formulary.packets(cell))) for cell in online]
     served = [t for t in tries if not t[2]]
     if served:
         _, items, _ = min(served, key=lambda t: (cell_load(t[0]), t[0]))
@@ -379,8 +379,14 @@ def _not_available(line: safety.Line, rx: Prescription, formulary: Formulary) ->
 
 
 def _take_in_cell(lines: list[safety.Line], boxes: dict, cell: str, rx: Prescription,
-                  reserved: Mapping[str, float]) -> tuple[list[AcceptedItem], list[Problem]]:
+                  reserved: Mapping[str, float], packets: int | None) -> tuple[list[AcceptedItem], list[Problem]]:
+    """packets: how many packets the cell fills at once (a herb cell), None for a bowl."""
     _, box_word, cell_word = _CELL_WORDS[rx.kind]
+    if packets is not None and rx.dose_count > packets:
+        # One packet per dose: a further one would go into a holder already filled, two doses mixed.
+        return [], [Problem(safety.TOO_MANY_PACKETS, f"{rx.dose_count} doses as raw herbs: {cell_word} {cell!r} "
+                            f"fills one packet per dose and its turntable holds {packets}; send it as "
+                            f"prescriptions of at most {packets} doses")]
     items, problems = [], []
     for line in lines:
         here = [b for b in boxes[line.index] if b.cell == cell]

@@ -12,6 +12,9 @@
 
 cell: herb
 form: raw_herbs
+# One packet per dose on the turntable under the pan: a raw-herb prescription of more doses than
+# it has holders is refused (assumption: eight holders, as the simulated cell's turntable).
+packets: 8
 
 drawers:
   - id: drawer_1

@@ -242,19 +242,29 @@ def test_medicine_not_supplied_in_this_form_says_which_it_is(formulary):
 
 
 def test_not_enough_stock_names_container_needed_and_available(formulary):
-    # 7 mace x 30 packets = 656.25 g; drawer_5 holds 500 g.
-    result = validate(rx([("生地黃", 7, "mace")], doses=30), formulary)
+    # 7 mace x 8 packets = 175 g; drawer_5 holds 100 g.
+    formulary.decrement("drawer_5", 400.0, "RX-0/0/0/0")
+    result = validate(rx([("生地黃", 7, "mace")], doses=8), formulary)
     problem = only(result, safety.INSUFFICIENT_STOCK)
-    assert "drawer_5" in problem.reason and "656.2" in problem.reason and "500 g" in problem.reason
+    assert "drawer_5" in problem.reason and "175" in problem.reason and "100 g" in problem.reason
     assert "生地黃" in problem.reason
 
 
 def test_stock_promised_to_queued_doses_is_not_available(formulary):
-    prescription = rx([("生地黃", 7, "mace")], doses=10)  # 218.75 g
+    prescription = rx([("生地黃", 7, "mace")], doses=8)  # 175 g of the drawer's 500 g
     assert validate(prescription, formulary).accepted
-    result = validate(prescription, formulary, reserved={"drawer_5": 300.0})
+    result = validate(prescription, formulary, reserved={"drawer_5": 400.0})
     problem = only(result, safety.INSUFFICIENT_STOCK)
-    assert "300 g is promised" in problem.reason
+    assert "400 g is promised" in problem.reason
+
+
+def test_more_raw_herb_doses_than_the_turntable_holds_are_refused_naming_its_holders(formulary):
+    """One packet per dose: a ninth would be poured into a holder already filled."""
+    assert formulary.packets("herb") == 8 and formulary.packets("powder") is None
+    assert validate(rx([("生地黃", 1, "mace")], doses=8), formulary).accepted
+    problem = only(validate(rx([("生地黃", 1, "mace")], doses=9), formulary), safety.TOO_MANY_PACKETS)
+    assert "9 doses as raw herbs" in problem.reason and "its turntable holds 8" in problem.reason
+    assert validate(rx([("當歸", 1.0, "g")], kind="granules", doses=9), formulary).accepted  # one bowl
 
 
 def test_stock_split_over_two_gallipots_is_refused_saying_no_one_holds_it_all(tmp_path):
