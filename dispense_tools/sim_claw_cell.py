@@ -196,7 +196,7 @@ class SimClawCell:
         self._finish("pan")
 
 
-CAL_PACKET = 63  # turntable holder the calibration grasps are poured into before going back
+CAL_PACKET = 0  # turntable holder the calibration grasps are poured into before going back
 
 
 def make_cell(seed: int, motion: Motion = PAPER_MOTION, unevenness: float = 0.3) -> SimClawCell:

@@ -54,7 +54,8 @@ PAN_DROP_MM = 30.0  # assumption: tips above the pan rim when the claw opens
 PAN_SCOOP_MM = 25.0  # assumption: tips dig this far below the pan rim to take herbs back
 SCOOP_MM_PER_G = 5.0  # assumption: the jaws open this much wider per gram to be taken back from the pan
 JAM_GIVE_MM = 10.0  # assumption: how far the claw pulls on a jammed drawer before it gives up
-TURNTABLE_DEG_PER_PACKET = 360.0 / 8  # assumption: eight packet holders on the turntable
+TURNTABLE_HOLDERS = 8  # assumption: eight packet holders on the turntable (master_node/data/herb_cell.yaml)
+TURNTABLE_DEG_PER_PACKET = 360.0 / TURNTABLE_HOLDERS
 TURNTABLE_SPEED = 90.0  # deg/s (assumption)
 POUR_TILT_S = 1.5  # assumption: pan tilt servo, each way (calibrated with the above)
 POUR_DWELL_S = 1.5  # assumption: herbs sliding off the tilted pan (calibrated with the above)
@@ -100,6 +101,7 @@ class ClawWorld:
     held: Portion | None = None
     pan: Portion | None = None
     packets: dict = field(default_factory=dict)  # packet index -> list of Portions
+    turntable: int = 0  # the packet holder under the pan
     floor: list = field(default_factory=list)  # pieces dropped on the way
     at_slot: dict = field(default_factory=dict)  # slot index -> DrawerState physically there
 
@@ -712,11 +714,17 @@ class ClawFirmware:
         return run()
 
     def _pour(self, args):
-        packet = int(arg_float(args, "packet", lo=0, hi=63))
+        packet = int(arg_float(args, "packet", lo=0, hi=TURNTABLE_HOLDERS - 1))
         dose = args.get("dose", "")
 
         def run():
-            yield TURNTABLE_DEG_PER_PACKET / TURNTABLE_SPEED  # index the next packet under the pan
+            # The packet's holder under the pan, the shorter way round (from the last herb's last
+            # packet back to the next herb's first, several holders).
+            turn = (packet - self.world.turntable) % TURNTABLE_HOLDERS
+            holders = min(turn, TURNTABLE_HOLDERS - turn)
+            if holders:
+                yield holders * TURNTABLE_DEG_PER_PACKET / TURNTABLE_SPEED
+            self.world.turntable = packet
             yield POUR_TILT_S + POUR_DWELL_S
             pan = self.world.pan
             self.world.pan = None

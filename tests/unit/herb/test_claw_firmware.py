@@ -4,7 +4,8 @@ import pytest
 
 from dispense_common import errors
 from dispense_common.errors import FirmwareError
-from sim_hardware.claw_firmware import ClawFirmware, default_drawers
+from sim_hardware.claw_firmware import (POUR_DWELL_S, POUR_TILT_S, TURNTABLE_HOLDERS, TURNTABLE_SPEED,
+                                        ClawFirmware, default_drawers)
 from vision_node import kinematics as kin
 
 DT = 0.05
@@ -361,3 +362,18 @@ def test_span_sets_the_pan_to_read_a_test_weight_and_refuses_an_empty_pan():
     done = h.run("SPAN", ref=500)
     assert float(done["grams"]) == 500.0 and float(done["was"]) == pytest.approx(515.0, abs=0.3)
     assert float(h.run("WEIGH")["grams"]) == pytest.approx(500.0, abs=0.2)
+
+
+def test_a_pour_turns_the_packets_holder_under_the_pan_the_shorter_way_round():
+    h = Host()
+    h.run("HOME")
+    per_holder = 360.0 / TURNTABLE_HOLDERS / TURNTABLE_SPEED
+    taken = []
+    for packet in (0, 1, 4, 0, 7):  # from the last herb's packet 4 back to the next herb's first
+        t0 = h.fw.sim_time
+        h.run("POUR", packet=packet)
+        taken.append(round((h.fw.sim_time - t0 - 2 * POUR_TILT_S - POUR_DWELL_S) / per_holder))
+    assert taken == [0, 1, 3, 4, 1]
+    with pytest.raises(FirmwareError) as info:
+        h.run("POUR", packet=TURNTABLE_HOLDERS)
+    assert info.value.code == errors.OUT_OF_RANGE
