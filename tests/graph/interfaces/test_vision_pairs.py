@@ -1,17 +1,46 @@
-"""The vision node matches its stereo pairs by stamp: a streaming camera's next left image,
-arriving before a request reads the pair, is not taken with the previous right one. One vision
-node in this process, fed directly (no camera on the graph), on a domain of its own."""
+"""The vision node fed directly (no camera on the graph), one in this process on a domain of its
+own: it matches its stereo pairs by stamp (a streaming camera's next left image, arriving before a
+request reads the pair, is not taken with the previous right one), and answers every request
+whatever the image work raises."""
+import contextlib
 import threading
 
+import cv2
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CameraInfo, Image
 
+from dispense_msgs.srv import FindGraspRegion
+from sim_hardware.host_node import camera_info
 from tests.ros_graph import fresh_domain_id
+from vision_node import node as vision_node
 from vision_node.node import VisionNode
 
 pytestmark = pytest.mark.timeout(60)
+
+
+@contextlib.contextmanager
+def a_vision_node():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    node = VisionNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("capture_service", value="")])
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def seeing_a_blank_pair(node) -> FindGraspRegion.Request:
+    """The node's camera calibrated and showing nothing; a request for the first drawer."""
+    k = {"f": 800.0, "u0": 320.0, "v0": 240.0, "baseline_mm": 60.0, "width": 640, "height": 480}
+    for side in ("left", "right"):
+        node._on_info(side, camera_info(k, side, Time()))
+    blank = Image(encoding="bgr8", height=480, width=640, step=640 * 3, data=bytes(640 * 480 * 3))
+    node._fresh_pair = lambda: (blank, blank)
+    return FindGraspRegion.Request(drawer=sorted(node.drawers)[0], claw_width_mm=60.0,
+                                   joint_angles_deg=[0.0, 0.0, 0.0], platform_xyz_mm=[0.0, 0.0, 0.0])
 
 
 def image(sec: int) -> Image:
@@ -21,10 +50,7 @@ def image(sec: int) -> Image:
 
 
 def test_a_request_gets_a_left_and_right_image_of_one_stamp():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    node = VisionNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("capture_service", value="")])
-    try:
+    with a_vision_node() as node:
         for side in ("left", "right"):
             node._on_info(side, CameraInfo())
         got, waiting, wait_for = [], threading.Event(), node._cv.wait_for
@@ -43,32 +69,28 @@ def test_a_request_gets_a_left_and_right_image_of_one_stamp():
         reader.join(timeout=10)
         left, right = got[0]
         assert left.header.stamp == right.header.stamp == Time(sec=1)
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def test_an_open_drawer_with_no_herb_in_view_is_answered_as_such():
     """The claw cell takes that answer for a drawer run empty (EMPTY: the master zeroes its stock),
     any other failure for a vision fault."""
-    from dispense_msgs.srv import FindGraspRegion
-    from sim_hardware.host_node import camera_info
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=fresh_domain_id())
-    node = VisionNode(context=context, parameter_overrides=[rclpy.parameter.Parameter("capture_service", value="")])
-    try:
-        k = {"f": 800.0, "u0": 320.0, "v0": 240.0, "baseline_mm": 60.0, "width": 640, "height": 480}
-        for side in ("left", "right"):
-            node._on_info(side, camera_info(k, side, Time()))
-        blank = Image(encoding="bgr8", height=480, width=640, step=640 * 3, data=bytes(640 * 480 * 3))
-        node._fresh_pair = lambda: (blank, blank)
-        request = FindGraspRegion.Request(drawer=sorted(node.drawers)[0], claw_width_mm=60.0,
-                                          joint_angles_deg=[0.0, 0.0, 0.0], platform_xyz_mm=[0.0, 0.0, 0.0])
+    with a_vision_node() as node:
+        request = seeing_a_blank_pair(node)
         response = node._answer(request, FindGraspRegion.Response())
         assert not response.success and response.no_herb_in_view, response.message
         request.platform_xyz_mm = [0.0]
         assert not node._answer(request, FindGraspRegion.Response()).no_herb_in_view
-    finally:
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+
+
+def test_an_opencv_error_is_answered_as_a_failure_not_left_unanswered(monkeypatch):
+    """Unanswered, the claw would wait for its timeout to learn the vision failed."""
+    with a_vision_node() as node:
+        request = seeing_a_blank_pair(node)
+
+        def opencv_fails(*args, **kwargs):
+            raise cv2.error("OpenCV: (-215:Assertion failed) !_src.empty() in function 'cvtColor'")
+        monkeypatch.setattr(vision_node, "locate", opencv_fails)
+        response = node._find(request, FindGraspRegion.Response())
+        assert not response.success and not response.no_herb_in_view
+        assert response.message.startswith(f"{request.drawer}: error: ") and "cvtColor" in response.message
+        assert node._failed == 1

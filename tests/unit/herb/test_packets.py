@@ -266,14 +266,20 @@ def test_a_drawer_that_will_not_close_after_the_last_pour_records_what_the_packe
     assert_safe(driver)  # made safe: closed on the second try
 
 
-def test_a_herb_put_away_whose_claw_cannot_let_go_stops_the_cell(cell):
-    filler, driver, _, logged = cell
+def holding_what_it_cannot_put_back(filler, driver) -> None:
+    """After a herb's packet, the claw holds pieces (carried over to the next packet) and its
+    RETURN to the drawer stalls."""
     assert filler.fill(request(0), threading.Event()).error_code == 0
-    driver.grasp("d0", 70.0, 85.0, 60.0)  # what the claw carries over to the next packet
+    driver.grasp("d0", 70.0, 85.0, 60.0)
 
     def jammed(drawer, **kwargs):
         raise DeviceError(errors.STALL, "stall", command="RETURN")
     driver.return_to_drawer = jammed
+
+
+def test_a_herb_put_away_whose_claw_cannot_let_go_stops_the_cell(cell):
+    filler, driver, _, logged = cell
+    holding_what_it_cannot_put_back(filler, driver)
     assert filler.put_away() == "d0"
     assert driver.status().open == "-" and "take them out of the claw" in filler.stranded["claw"]
     assert logged and "making the claw cell safe after the last packet from d0" in logged[0][1]
@@ -543,12 +549,7 @@ def test_a_herb_whose_last_packet_never_came_keeps_its_refined_model_when_anothe
 
 def test_another_herb_is_refused_while_the_claw_holds_pieces_of_the_last_it_could_not_put_back(cell):
     filler, driver, _, _ = cell
-    assert filler.fill(request(0), threading.Event()).error_code == 0
-    driver.grasp("d0", 70.0, 85.0, 60.0)  # what the claw carries over to the next packet
-
-    def jammed(drawer, **kwargs):
-        raise DeviceError(errors.STALL, "stall", command="RETURN")
-    driver.return_to_drawer = jammed
+    holding_what_it_cannot_put_back(filler, driver)
     opened, open_drawer = [], driver.open_drawer
     driver.open_drawer = lambda drawer, **kwargs: (opened.append(drawer), open_drawer(drawer, **kwargs))[1]
     out = filler.fill(another_herbs_first_packet(), threading.Event())
