@@ -51,7 +51,7 @@ from dispense_msgs.srv import FindGraspRegion, GetClawCalibration, SetClawCalibr
 from dispense_tools.device_node import LATCHED, TELEMETRY, DeviceNode
 from dispense_tools.scale_service import ScaleChecks
 from dispense_tools.spin import spin_until_signal
-from master_node.formulary import DATA_DIR
+from master_node.formulary import DATA_DIR, cell_packets
 
 Result = FillPacketWithHerb.Result
 Feedback = FillPacketWithHerb.Feedback
@@ -109,7 +109,8 @@ class ClawCellNode(DeviceNode):
                                        self.param("calibration_file"), self._log)
         self.open_journal()
         self.packets = PacketFiller(None, self._locate, self.slots, self.journal, self.calibrations.model,
-                                    self.calibrations.store, self._log)
+                                    self.calibrations.store, self._log,
+                                    holders=cell_packets(layout, self.param("drawers_file")))
         self.watch_stock(drawer_prefix(self.get_namespace()))
         self.scale = ScaleChecks(self, self._busy, lambda: self.driver.weigh().grams, lambda g: self.driver.span(g),
                                  "claw cell", group)

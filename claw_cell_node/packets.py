@@ -30,6 +30,7 @@ from claw_cell_node.retrieval import OURS, PAPER, Grasp, HerbResult, fill_packet
 from dispense_common import errors
 from dispense_common.errors import DeviceError, FirmwareError
 from dispense_common.journal import is_dose_id
+from master_node.formulary import DEFAULT_PACKETS
 
 # The action's result codes beyond the controller's (dispense_msgs/action/FillPacketWithHerb).
 DEVICE_FAULT, INVALID_GOAL, VISION_FAILED, OUTCOME_UNKNOWN = 50, 53, 54, 55
@@ -87,10 +88,11 @@ class PacketFiller:
     refined one; `journal` is the node's dose journal; `log(level, text)` its logger."""
 
     def __init__(self, driver, locate: Locate, slots: dict, journal, model_for: Callable,
-                 store_model: Callable, log: Callable[[str, str], None]):
+                 store_model: Callable, log: Callable[[str, str], None], holders: int = DEFAULT_PACKETS):
         self.driver = driver
         self.locate = locate
         self.slots = slots
+        self.holders = holders  # packet holders on the turntable: packets 0 .. holders - 1
         self.journal = journal
         self.model_for = model_for
         self.store_model = store_model
@@ -127,10 +129,11 @@ class PacketFiller:
         try:
             # A threshold as large as the target would pass an empty packet as within it.
             if req.method not in calibration.METHODS or req.drawer not in self.slots \
-                    or not 0 < req.threshold_g < req.target_g or not is_dose_id(req.dose_id):
-                raise DeviceError(INVALID_GOAL, f"goal {req.dose_id!r} for {req.drawer!r} (method {req.method!r}, "
-                                                f"{req.target_g} g within {req.threshold_g} g) is not one "
-                                                "this cell can serve")
+                    or not 0 < req.threshold_g < req.target_g or not is_dose_id(req.dose_id) \
+                    or not 0 <= req.packet_index < self.holders:
+                raise DeviceError(INVALID_GOAL, f"goal {req.dose_id!r} for {req.drawer!r} packet {req.packet_index} "
+                                                f"(method {req.method!r}, {req.target_g} g within {req.threshold_g} g) "
+                                                f"is not one this cell can serve (packets 0 to {self.holders - 1})")
             if self.herb is not None and (req.first_packet or self.herb.drawer != req.drawer):
                 # The last herb's last packet never came here (it failed before it was sent): put it
                 # away before another drawer opens, and serve only if the claw let go of its pieces.

@@ -729,18 +729,18 @@ def _load_layout(data_dir: pathlib.Path) -> dict[str, tuple[str, Container]]:
 DEFAULT_PACKETS = 8
 
 
+def cell_packets(doc: dict, name: str) -> int:
+    """A herb cell file's packet holders (`packets`); `name` names the file in the error."""
+    n = doc.get("packets", DEFAULT_PACKETS)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise FormularyError(f"{name}: packets {n!r} must be a whole number of packet holders, 1 or more")
+    return n
+
+
 def _load_packets(data_dir: pathlib.Path) -> dict[str, int]:
-    """Each herb cell's packet holders, by cell name (`packets` in its cell file)."""
-    packets = {}
-    for path in cell_files(data_dir):
-        doc = _read_yaml(path)
-        if doc["form"] != "raw_herbs":
-            continue
-        n = doc.get("packets", DEFAULT_PACKETS)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise FormularyError(f"{path.name}: packets {n!r} must be a whole number of packet holders, 1 or more")
-        packets[doc["cell"]] = n
-    return packets
+    """Each herb cell's packet holders, by cell name."""
+    docs = [(path.name, _read_yaml(path)) for path in cell_files(data_dir)]
+    return {doc["cell"]: cell_packets(doc, name) for name, doc in docs if doc["form"] == "raw_herbs"}
 
 
 def _differences(listed: Container, recorded: Container) -> list[tuple[str, object, object]]:

@@ -148,7 +148,8 @@ def test_a_resent_dose_is_answered_again_and_a_restarted_one_refused(cell, tmp_p
 
 def test_a_goal_this_cell_cannot_serve_is_refused_without_moving(cell):
     filler, driver, _, _ = cell
-    for bad in (request(0, drawer="d9"), request(0, method="guess"), request(0, target_g=0.0)):
+    for bad in (request(0, drawer="d9"), request(0, method="guess"), request(0, target_g=0.0),
+                request(filler.holders)):  # a packet past the turntable's last holder
         assert filler.fill(bad, threading.Event()).error_code == packets.INVALID_GOAL
     assert driver.status().open == "-"
 
