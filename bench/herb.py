@@ -219,17 +219,18 @@ class PartialOracle(OracleWidth):
 
 class TruthProbe(WidthModel):
     """Ours as it is, with the simulation's truth noted beside each of its grasps (read only):
-    for every grasp, (grams aimed at, grams got, the simulation's expected grams at that width and
-    point, the spread of the chance draw about them)."""
+    for every grasp, (grams aimed at, grams that reached the pan, the simulation's expected grams
+    at that width and point, the spread of the chance draw about them)."""
 
     method = "ours"
 
-    def __init__(self, model: WidthModel, drawer: Drawer):
+    def __init__(self, model: WidthModel, drawer: Drawer, world):
         super().__init__()
         self.model = model
         self.drawer = drawer
+        self.world = world  # the claw firmware's ClawWorld: what each PLACE put on the pan
         self.noted: list[tuple[float, float, float, float]] = []
-        self._pending = None  # the truth at the width last given for a scanned point
+        self._pending = None  # the truth at the width last given for a scanned point, and PLACEs until then
 
     def fit(self, samples):
         return self
@@ -237,14 +238,17 @@ class TruthProbe(WidthModel):
     def width_for(self, grams, features=None):
         width = self.model.width_for(grams, features)
         if features:
-            self._pending = self.drawer.expected_grasp(*_grasp_point(features), round(width, 1))
+            self._pending = (self.drawer.expected_grasp(*_grasp_point(features), round(width, 1)),
+                             self.world.placed[0])
         return width
 
     def predict(self, width, features=None):
         return self.model.predict(width, features)
 
     def update(self, sample):
-        self.noted.append((sample.target_g, sample.grams, *self._pending))
+        (mean, draw), places = self._pending
+        n, grams = self.world.placed
+        self.noted.append((sample.target_g, grams if n > places else 0.0, mean, draw))  # no PLACE: came up empty
         self.model.update(sample)
 
     def params(self):
@@ -265,7 +269,7 @@ def _dispense_job(job, herbs, packets) -> dict:
             drawer = cell.fw.drawer(DRAWERS[h])
             models[h] = (OracleWidth(drawer, calibrated[h]) if key == "oracle" else
                          PartialOracle(calibrated[h], drawer, key) if key in PARTIAL_TRUTHS else
-                         TruthProbe(calibrated[h], drawer) if key == "ours" else calibrated[h])
+                         TruthProbe(calibrated[h], drawer, cell.fw.world) if key == "ours" else calibrated[h])
         return models
 
     res = table4(width_models, seed, strategy, motion, herbs, packets)

@@ -102,6 +102,9 @@ class ClawWorld:
     pan: Portion | None = None
     packets: dict = field(default_factory=dict)  # packet index -> list of Portions
     turntable: int = 0  # the packet holder under the pan
+    # PLACEs made, and the grams the last put on the pan: simulation truth for the benchmark,
+    # which scores grasps on what reached the pan, not on the pan's reading
+    placed: tuple[int, float] = (0, 0.0)
     floor: list = field(default_factory=list)  # pieces dropped on the way
     at_slot: dict = field(default_factory=dict)  # slot index -> DrawerState physically there
 
@@ -595,6 +598,7 @@ class ClawFirmware:
                                                      f"holding {self.world.pan.herb}")
             portion = self._drop_on_the_way(self.world.held)
             self.world.held = None
+            self.world.placed = (self.world.placed[0] + 1, portion.grams)
             self._cell_to(self._t)
             impact = math.sqrt(2 * STANDARD_G * PAN_DROP_MM / 1000)
             self.cell.add_mass(portion.grams, impact_m_s=impact)

@@ -1,6 +1,7 @@
 """The benchmark's oracle width model and truth probe, which read the simulated drawer (bounds and
 records, not algorithms)."""
 import pathlib
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -44,14 +45,20 @@ def test_probe_passes_the_model_through_and_notes_the_truth_of_each_grasp():
     d = _drawer()
     inner = cal.AdaptiveWidth().fit([GraspSample(w, w / 8, None, 1.0, 25.0) for w in range(30, 120, 10)])
     twin = cal.AdaptiveWidth().fit([GraspSample(w, w / 8, None, 1.0, 25.0) for w in range(30, 120, 10)])
-    probe = TruthProbe(inner, d)
+    world = SimpleNamespace(placed=(3, 1.5))  # the claw firmware's: PLACEs made, grams of the last
+    probe = TruthProbe(inner, d, world)
     w = probe.width_for(9.0, AT)
     assert w == twin.width_for(9.0, AT) and probe.predict(w, AT) == twin.predict(w, AT)
     truth = d.expected_grasp(50.0, 100.0, round(w, 1))
     got = d.grasp(50.0, 100.0, w).portion.grams
-    probe.update(GraspSample(w, got, 9.0, 1.0, 25.0))
-    assert probe.noted == [(9.0, got, *truth)]
-    assert inner.history and inner.history[-1].grams == got  # the model learnt from it as ours does
+    world.placed = (4, got - 0.02)  # what reached the pan, a piece fallen on the way
+    reading = round(got, 1)
+    probe.update(GraspSample(w, reading, 9.0, 1.0, 25.0))
+    assert probe.noted == [(9.0, got - 0.02, *truth)]  # the truth, not the pan's reading
+    assert inner.history and inner.history[-1].grams == reading  # the model learnt from it as ours does
+    probe.width_for(9.0, AT)
+    probe.update(GraspSample(w, 0.0, 9.0, 1.0, 25.0))  # came up empty: nothing placed
+    assert probe.noted[-1][1] == 0.0
 
 
 def _ours():
