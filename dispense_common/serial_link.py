@@ -257,6 +257,12 @@ class SerialLink:
         with self._lock:
             self.stats[key] += n
 
+    def counts(self) -> dict[str, int]:
+        """A copy of `stats` (retransmits, bad frames, gaps, ...): copied while the reader thread
+        adds a key, the Counter would raise."""
+        with self._lock:
+            return dict(self.stats)
+
     def _current_port(self) -> serial.Serial | None:
         with self._lock:
             return self._serial if self._connected.is_set() else None

@@ -198,7 +198,7 @@ class PowderRig:
         self.call(self.firmwares[device].inject, kind, **params)
 
     def link_stats(self, n: int) -> dict:
-        return dict(self.shelves[n].driver.backend.link.stats)
+        return self.shelves[n].driver.backend.link.counts()
 
     # -- the outcome ----------------------------------------------------------------------
     def final(self, pid: str):
