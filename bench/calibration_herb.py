@@ -242,9 +242,10 @@ def run(smoke: bool = False) -> dict:
         paper_time = PAPER_TABLE4[m][2]
         figures[f"herb.pass.{m}.exec_time_15pct"] = int(
             abs(figures[f"herb.{m}.exec_time_s"] - paper_time) <= TIME_BAND * paper_time)
-    figures["sim_time_s.table4_runs"] = round(sim_s, 1)
-    figures["wall_time_s"] = round(time.perf_counter() - wall0, 1)
-    print(f"\nsimulated device time of the Table 4 runs: {sim_s:.0f} s; wall time: {figures['wall_time_s']:.1f} s")
+    figures["calibration_herb.sim_s.table4_runs"] = round(sim_s, 1)
+    figures["calibration_herb.wall_s"] = round(time.perf_counter() - wall0, 1)
+    print(f"\nherb calibration: simulated device time of the Table 4 runs: {sim_s:.0f} s; "
+          f"wall time: {figures['calibration_herb.wall_s']:.1f} s")
     return figures
 
 

@@ -93,7 +93,8 @@ def run(smoke: bool) -> dict:
     f["powder.paper.mean_abs_error_g"] = PAPER_MEAN_ABS_ERROR_G
     f["powder.paper_algorithm.mean_abs_error_g.pass"] = within(s["mean_abs_error_g"], PAPER_MEAN_ABS_ERROR_G,
                                                                BANDS["error"])
-    # Tables 6-7: discharge time and speed per target.
+    # Tables 6-7: discharge time and speed per target, the speed as Table 7 computes it, from the
+    # target (target g / time; bench.powder's discharge_g_per_s divides the true grams instead).
     rate_targets = (3.0, 10.0) if smoke else TABLE6_TARGETS_G
     rates = []
     for target, paper_rate in zip(TABLE6_TARGETS_G, TABLE7_G_PER_S):
@@ -102,15 +103,15 @@ def run(smoke: bool) -> dict:
         mine = [r for r in records if r["target_g"] == target]
         rate = float(np.mean([r["target_g"] / r["t_s"] for r in mine]))
         rates.append(rate)
-        key = f"powder.paper_algorithm.discharge_g_per_s.{target:g}g"
+        key = f"powder.paper_algorithm.table7_target_g_per_s.{target:g}g"
         f[key] = rate
         f[f"{key}.paper"] = paper_rate
         f[f"{key}.time_s"] = float(np.mean([r["t_s"] for r in mine]))
         f[f"{key}.pass"] = within(rate, paper_rate, BANDS["discharge"])
-    f["powder.paper_algorithm.discharge_g_per_s"] = float(np.mean(rates))
-    f["powder.paper.discharge_g_per_s"] = 0.22
-    f["powder.paper_algorithm.discharge_g_per_s.pass"] = within(f["powder.paper_algorithm.discharge_g_per_s"], 0.22,
-                                                                BANDS["discharge"])
+    f["powder.paper_algorithm.table7_target_g_per_s"] = float(np.mean(rates))
+    f["powder.paper.table7_target_g_per_s"] = 0.22
+    f["powder.paper_algorithm.table7_target_g_per_s.pass"] = within(f["powder.paper_algorithm.table7_target_g_per_s"],
+                                                                    0.22, BANDS["discharge"])
     # Tables 2-5: transverse times and speeds.
     for profile, name, times, speeds, avg in ((motion.TRAPEZOID, "trapezoid", TABLE2_S, TABLE3_CM_S, TABLE3_AVG_CM_S),
                                               (motion.SCURVE, "s_curve", TABLE4_S, TABLE5_CM_S, TABLE5_AVG_CM_S)):
@@ -134,8 +135,8 @@ def run(smoke: bool) -> dict:
     f["motion.position.pass"] = all(f[f"motion.{n}.max_position_error_mm"] <= POSITION_MM for n in ("trapezoid", "s_curve"))
     f["lift.max_position_error_mm"] = lift_positioning()
     f["lift.position.pass"] = f["lift.max_position_error_mm"] <= POSITION_MM
-    f["sim_s"] = sim_s
-    f["wall_s"] = time.perf_counter() - wall0
+    f["calibration_powder.sim_s"] = sim_s
+    f["calibration_powder.wall_s"] = time.perf_counter() - wall0
     return f
 
 
@@ -145,10 +146,10 @@ def _table(f: dict) -> None:
 
     rows = [["mean |error| g (§3.1)", PAPER_MEAN_ABS_ERROR_G, f["powder.paper_algorithm.mean_abs_error_g"], "±30%",
              ok("powder.paper_algorithm.mean_abs_error_g.pass")],
-            ["discharge g/s (Table 7 avg)", 0.22, f["powder.paper_algorithm.discharge_g_per_s"], "±15%",
-             ok("powder.paper_algorithm.discharge_g_per_s.pass")]]
+            ["discharge g/s, target / time (Table 7 avg)", 0.22, f["powder.paper_algorithm.table7_target_g_per_s"],
+             "±15%", ok("powder.paper_algorithm.table7_target_g_per_s.pass")]]
     for target, paper_rate in zip(TABLE6_TARGETS_G, TABLE7_G_PER_S):
-        key = f"powder.paper_algorithm.discharge_g_per_s.{target:g}g"
+        key = f"powder.paper_algorithm.table7_target_g_per_s.{target:g}g"
         if key in f:
             rows.append([f"  {target:g} g: g/s (time s)", f"{paper_rate} ", f"{f[key]:.3f} ({f[key + '.time_s']:.1f})",
                          "±15%", ok(key + ".pass")])
@@ -168,7 +169,8 @@ def _table(f: dict) -> None:
           f"{f['motion.s_curve.table5_contradiction_cm_s']:+.2f} cm/s; calibrated on the times.")
     print(f"  positioning: guide max {max(f['motion.trapezoid.max_position_error_mm'], f['motion.s_curve.max_position_error_mm']):.2f} mm, "
           f"lift max {f['lift.max_position_error_mm']:.2f} mm (paper: within {POSITION_MM:g} mm)")
-    print(f"\nsimulated device time {f['sim_s']:.0f} s; wall time {f['wall_s']:.1f} s")
+    print(f"\npowder calibration: simulated device time {f['calibration_powder.sim_s']:.0f} s; "
+          f"wall time {f['calibration_powder.wall_s']:.1f} s")
 
 
 def main() -> None:

@@ -444,9 +444,10 @@ def run(smoke: bool = False) -> dict:
         print(f"ours told {PARTIAL_TRUTHS[SIDES[side][0]]} (simulation truth, a bound): {avg_error:.3f} g avg, "
               f"worst herb {worst:.3f} g, {grasps:.3f} grasps per packet, against ours' {figures['ours.avg_grasps']:.3f}")
 
-    # Time budget: exec time ~ fixed + per-grasp x (grasps per packet x herb-packets), fitted on ours' sweep.
+    # Time budget: exec time ~ fixed + per-grasp x (grasps per packet x herb-packets), fitted on ours' sweep
+    # (ours' own threshold is one of its points, the same run).
     herb_packets = len(herbs) * packets
-    pts = fit["ours"] + [(None, figures["ours.avg_error_g"], figures["ours.avg_grasps"], figures["ours.exec_time_s"])]
+    pts = fit["ours"]
     g = np.array([p[2] for p in pts]) * herb_packets
     t = np.array([p[3] for p in pts])
     if np.ptp(g) > 0:

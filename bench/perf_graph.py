@@ -118,15 +118,6 @@ class TimedClient(CellClient):
         finally:
             self.destroy_client(client)
 
-    def wait_records(self, dose_ids, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self.lock:
-                if all(d in self.record_ns for d in dose_ids):
-                    return True
-            time.sleep(0.005)
-        return False
-
     def wait_final(self, prescription_ids, timeout_s: float, launcher: Launcher | None = None) -> bool:
         """Until every prescription has its final status; False on timeout or, with `launcher`,
         as soon as one of the cell's processes has exited."""

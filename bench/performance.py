@@ -57,7 +57,7 @@ import time
 
 from bench import perf_cells
 from bench.common import print_table, write_results
-from bench.perf_compare import run_small
+from bench.perf_compare import SMALL_DOSE_G, SMALL_ITEMS, run_small
 from bench.perf_graph import python_module, running
 from bench.perf_stats import FrameIndex, cpu_percent, read_disk_log, read_frame_log, sample_process, summary_ms
 from bench.perf_trace import read_trace
@@ -68,10 +68,9 @@ from tests.ros_graph import graph_env, running as running_process, set_string_pa
 # two cores with /clock traffic (see docs/performance.md) rather than finishing sooner.
 HIGH_RATE = 60.0
 SEED = 7  # the example cell's seed (config/example_cell.yaml)
-SMALL_DOSE_G = 0.3  # assumption: a small granule dose (validation's floor is 0.01 g)
-# Slot 1 of each shelf: the shortest move (master_node/data/powder_cell.yaml). Slot 2 holds the
+# By shelf, slot 1's medicine (perf_compare.SMALL_ITEMS: the shortest move). Slot 2 holds the
 # medicine whose gallipot is swapped with slot 3's by the injected fault.
-FULL_DOSE = {1: "DANGGUI", 2: "SHENGDIHUANG"}
+FULL_DOSE = dict(enumerate(SMALL_ITEMS, start=1))
 STOPPED_DOSE = {1: "MAIDONG", 2: "GOUQIZI"}
 SWAPPED_SLOTS = {"a": 2, "b": 3}
 # assumption: a shelf's first dose and one in 50 after it is whole (4 of 200): enough to show the
@@ -649,9 +648,7 @@ def main(argv=None) -> int:
         figures["resources.total_rss_mb"] = total[3]
     else:
         print("\n2./4. demo speed-up and resource table not run in --smoke; the latency run reached "
-              f"{lat['speed']:.1f} sim s per wall s")
-        figures["speedup"] = lat["speed"]
-        figures["speedup.measured"] = "smoke: the latency run's sim s per wall s, not the whole demo"
+              f"{lat['speed']:.1f} sim s per wall s (latency.sim_per_wall)")
 
     if cmp is not None:
         print_table(f"   same seed at rate 1 and rate {args.rate:g}: the small prescription's grams",

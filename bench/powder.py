@@ -89,6 +89,7 @@ unbiased (sd 0.09 g), so the margin had to be named instead, and waiting for a s
 in full (its transit, then the gate) costs about what the faster make-up saves.
 """
 import argparse
+import inspect
 import math
 import time
 
@@ -96,7 +97,7 @@ import numpy as np
 
 from bench.common import parallel_map, print_table, write_results
 from dispense_common.device import SimBackend
-from shelf_weigher_node.discharge import InflightLearner
+from shelf_weigher_node.discharge import CoarseFine, InflightLearner
 from sim_hardware.powder import GEOMETRY, POWDERS
 from sim_hardware.powder_cell import PowderCell
 
@@ -130,7 +131,8 @@ def clump_floor(powder: str, doses: int) -> dict:
             "p_break_per_max_g": p_break, "p_dose_floor": p_dose, "p_run_floor": 1.0 - (1.0 - p_dose) ** doses}
 
 
-def rate_bound(powder: str, targets=TARGETS_G, gate_s: float = 0.6) -> dict:
+def rate_bound(powder: str, targets=TARGETS_G,
+               gate_s: float = inspect.signature(CoarseFine).parameters["window_s"].default) -> dict:
     """The most any controller can discharge per second on this powder, from the sim's stated
     constants (sim_hardware.powder), as Table 7 averages it over the targets.
 
@@ -138,9 +140,9 @@ def rate_bound(powder: str, targets=TARGETS_G, gate_s: float = 0.6) -> dict:
     limit, pockets filling less at speed included) from the dose's start, where coupling has
     loosened the bed, and stops on exactly the target's last gram; that gram lands pipe_s +
     fall_s later, and a reading must then be seen stable for one gate window (CoarseFine's
-    0.6 s). oracle_g_per_s is that; one_cut_g_per_s is a coarse/fine controller whose single cut
-    is exact and whose fine feed adds nothing, but which must watch the coarse stream land
-    before its stop and the pipe's slide after it (twice the transit instead of one gate)."""
+    default window_s). oracle_g_per_s is that; one_cut_g_per_s is a coarse/fine controller whose
+    single cut is exact and whose fine feed adds nothing, but which must watch the coarse stream
+    land before its stop and the pipe's slide after it (twice the transit instead of one gate)."""
     p, g = POWDERS[powder], GEOMETRY
     pocket_g = g.element_area_mm2 / 1000.0 * g.swept_mm_per_tooth * p.bulk_density_g_cm3
     hz = max(np.linspace(10.0, g.max_step_hz, 80), key=lambda f: f * g.fill(p, f))

@@ -71,6 +71,14 @@ def percentile_ms(values_ns: list[int], q: float) -> float:
     return float(np.percentile(np.array(values_ns) / 1e6, q)) if values_ns else float("nan")
 
 
+def per_s_over_span(messages: list[tuple[int, float]]) -> float:
+    """Amount per second between the first and the last of (log time ns, amount) messages: all
+    but the first one's amount over the time between them; nan for fewer than two."""
+    messages = sorted(messages)
+    span_s = (messages[-1][0] - messages[0][0]) / 1e9 if len(messages) > 1 else 0.0
+    return sum(a for _, a in messages[1:]) / span_s if span_s > 0 else float("nan")
+
+
 # -- 1. writer alone --------------------------------------------------------------------------
 
 def bench_writer(workdir: Path, n_small: int, n_images: int) -> dict:
@@ -144,7 +152,8 @@ PHASES = (("stress", OFFERED_SMALL_MSGS_PER_S, 0.0), ("cell", SHELVES * WEIGHT_H
 
 
 def publish(spec: dict) -> None:
-    """The publisher process: runs spec["phases"] and prints the counts it published as JSON.
+    """The publisher process: runs spec["phases"] and prints as JSON the counts it published, each
+    phase's measured length (<phase>.span_s) and the size of its camera frame (image_bytes).
 
     Each phase starts with a dose record whose key names the phase."""
     import rclpy
@@ -170,7 +179,7 @@ def publish(spec: dict) -> None:
     rng = np.random.default_rng(2)
     small = [small_cdr(s, 12.34) for s in range(SHELVES)]
     frame = serialize_message(camera_frame(rng))
-    counts = {}
+    counts = {"image_bytes": len(frame)}
     for name, small_hz, image_hz in spec["phases"]:
         begin = time.monotonic()
         sent_small = sent_images = sent_doses = 0
@@ -185,7 +194,8 @@ def publish(spec: dict) -> None:
                 cameras[sent_images % CAMERAS].publish(frame)
                 sent_images += 1
             time.sleep(0.0005)
-        counts.update({f"{name}.small": sent_small, f"{name}.images": sent_images, f"{name}.doses": sent_doses})
+        counts.update({f"{name}.small": sent_small, f"{name}.images": sent_images, f"{name}.doses": sent_doses,
+                       f"{name}.span_s": time.monotonic() - begin})
     for p in everything:  # reliable: the tail must be delivered before the process goes
         p.wait_for_all_acked(Duration(seconds=10))
     print(json.dumps(counts), flush=True)
@@ -227,26 +237,27 @@ def bench_node(workdir: Path, duration_s: dict[str, float]) -> dict:
         rclpy.shutdown()
     assert published, "the publisher did not finish"
 
-    # Phases split at the log time of their first dose record; rates are what was recorded in a
-    # phase over the time the publisher spent on it.
+    # Phases split at the log time of their first dose record. Recorded rates are over the span
+    # between a phase's first and last recorded message; offered ones are what the publisher
+    # sent over the time it measured on the phase.
     starts = {}
     for phase, log_time, _, _ in writer.doses:
         starts.setdefault(phase, log_time)
-    stress_small = image_payload = 0
+    stress_small, images = [], []
     for m in BagReader(workdir / "node").messages():
         if m.topic.endswith("/weight") and starts["stress"] <= m.log_time_ns < starts["cell"]:
-            stress_small += 1
+            stress_small.append((m.log_time_ns, 1))
         elif m.topic.endswith("/image_raw"):
-            image_payload += len(m.data)
+            images.append((m.log_time_ns, len(m.data)))
     counts = BagReader(workdir / "node").message_counts
     recorded = {kind: sum(n for t, n in counts.items() if t.endswith(suffix))
                 for kind, suffix in (("small", "/weight"), ("images", "/image_raw"), ("doses", DOSE_TOPIC))}
     offered = {kind: sum(published[f"{phase}.{kind}"] for phase, _, _ in PHASES) for kind in recorded}
     figures = {
-        "node.small_msgs_per_s": stress_small / duration_s["stress"],
-        "node.offered_small_msgs_per_s": OFFERED_SMALL_MSGS_PER_S,
-        "node.mb_per_s": image_payload / duration_s["images"] / 1e6,
-        "node.offered_mb_per_s": CAMERAS * CAMERA_HZ * float(np.prod(IMAGE_SHAPE)) / 1e6,
+        "node.small_msgs_per_s": per_s_over_span(stress_small),
+        "node.offered_small_msgs_per_s": published["stress.small"] / published["stress.span_s"],
+        "node.mb_per_s": per_s_over_span(images) / 1e6,
+        "node.offered_mb_per_s": published["images.images"] * published["image_bytes"] / published["images.span_s"] / 1e6,
         "node.wall_s": wall,
         "node.recorder_cpu_s": cpu,
     }
@@ -284,10 +295,12 @@ def main() -> None:
         "small_msgs_per_s": figures["node.small_msgs_per_s"],
         "small_msgs_per_s.measured": "recorder node (rclpy, one executor thread) recording DDS traffic "
                                      "from a publisher process offering node.offered_small_msgs_per_s "
-                                     "(a lower bound of its capacity); writer alone under writer.*",
+                                     "(a lower bound of its capacity), over the span between the stress "
+                                     "phase's first and last recorded message; writer alone under writer.*",
         "mb_per_s": figures["node.mb_per_s"],
         "mb_per_s.measured": "recorder node, 640x480 rgb8 noise frames from two cameras at 15 Hz beside the "
-                             "weight streams (bounded by the offered rate); writer alone under writer.mb_per_s",
+                             "weight streams, over the span between its first and last recorded frame "
+                             "(node.offered_mb_per_s: what was sent); writer alone under writer.mb_per_s",
         "publish_to_disk_p50_ms": figures["node.cell.publish_to_disk_p50_ms"],
         "publish_to_disk_p99_ms": figures["node.cell.publish_to_disk_p99_ms"],
         "publish_to_disk_p99_ms.measured": "dose records (5 Hz) through the recorder node beside the cell's "
@@ -311,9 +324,9 @@ def main() -> None:
                 ])
     rows = [
         ["small msgs/s recorded (stress)", "n/a", TARGET_SMALL_MSGS_PER_S, round(figures["node.small_msgs_per_s"])],
-        ["  offered msgs/s", "", "", OFFERED_SMALL_MSGS_PER_S],
+        ["  offered msgs/s (sent over the publisher's phase time)", "", "", round(figures["node.offered_small_msgs_per_s"])],
         ["image MB/s recorded", "n/a", "", figures["node.mb_per_s"]],
-        ["  offered MB/s", "", "", figures["node.offered_mb_per_s"]],
+        ["  offered MB/s (sent over the publisher's phase time)", "", "", figures["node.offered_mb_per_s"]],
     ]
     rows += [[f"lost fraction: {kind}", "", 0, figures[f"node.{kind}_loss_fraction"]]
              for kind in ("small", "images", "doses")]

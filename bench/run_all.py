@@ -2,7 +2,8 @@
 
 Each benchmark is its own process (`python -m bench.<name>`), writes bench/results/<name>.json
 and prints its own table with the papers' figures beside ours; this script then prints the
-headline figures of all of them together. --smoke runs the small versions CI uses.
+headline figures of all of them together, from the files this run wrote (each marked smoke or
+full; a benchmark that wrote none shows "not written"). --smoke runs the small versions CI uses.
 
     python -m bench.run_all [--smoke] [--only name,name]
 """
@@ -19,7 +20,8 @@ BENCHMARKS = ["sim_calibration", "powder", "herb", "recorder", "reliability", "p
 # (benchmark, key, label) of the figures the summary shows; a missing key shows as "-".
 HEADLINES = [
     ("sim_calibration", "powder.paper_algorithm.mean_abs_error_g", "paper algorithm in sim: powder mean |error| g (paper 0.17)"),
-    ("sim_calibration", "powder.paper_algorithm.discharge_g_per_s", "paper algorithm in sim: discharge g/s (paper 0.22)"),
+    ("sim_calibration", "powder.paper_algorithm.table7_target_g_per_s",
+     "paper algorithm in sim: Table 7 g/s, target g / time (paper 0.22)"),
     ("sim_calibration", "motion.trapezoid.avg_speed_cm_s", "trapezoid avg speed cm/s (paper 21.79)"),
     ("sim_calibration", "motion.s_curve.avg_speed_cm_s", "S-curve avg speed cm/s (paper 23.89 / times imply 20.0)"),
     ("sim_calibration", "herb.refinement.r2_mean", "refinement R² mean (paper 0.942)"),
@@ -44,6 +46,7 @@ HEADLINES = [
     ("performance", "latency_p99_ms", "prescription-to-first-command p99 ms"),
     ("performance", "floor_p99_ms", "rclpy ping-pong floor p99 ms"),
     ("performance", "speedup", "demo sim s / wall s (target >= 30)"),
+    ("performance", "speedup.herbs_included", "  the demo above included the herb cell"),
 ]
 
 
@@ -53,22 +56,29 @@ def main(argv=None) -> int:
     parser.add_argument("--only", help="comma-separated benchmark names")
     args = parser.parse_args(argv)
     names = args.only.split(",") if args.only else BENCHMARKS
-    status = {}
+    status, written = {}, {}
     for name in names:
         cmd = [sys.executable, "-m", f"bench.{name}"] + (["--smoke"] if args.smoke else [])
         print(f"\n===== bench.{name} {'(smoke)' if args.smoke else ''}", flush=True)
+        # Only a file this run wrote is this run's: one an earlier (or smoke) run left is not.
+        path = RESULTS / f"{name}.json"
+        before = path.stat().st_mtime_ns if path.exists() else None
         start = time.monotonic()
         rc = subprocess.call(cmd)
         status[name] = (rc, time.monotonic() - start)
+        fresh = path.exists() and path.stat().st_mtime_ns != before
+        written[name] = json.loads(path.read_text()) if fresh else None
     rows = []
     for name, key, label in HEADLINES:
         if name not in names:
             continue
-        path = RESULTS / f"{name}.json"
-        value = json.loads(path.read_text()).get(key, "-") if path.exists() else "-"
-        rows.append([label, value])
+        figures = written[name]
+        if figures is None:
+            rows.append([label, "not written", ""])
+        else:
+            rows.append([label, figures.get(key, "-"), "smoke" if figures.get("smoke") else "full"])
     print_table("Summary (sim s = simulated device seconds; wall s = elapsed on this machine)",
-                ["figure", "value"], rows)
+                ["figure", "value", "run"], rows)
     print_table("Benchmarks run", ["benchmark", "exit", "wall s"],
                 [[n, rc, round(t, 1)] for n, (rc, t) in status.items()])
     return 0 if all(rc == 0 for rc, _ in status.values()) else 1
