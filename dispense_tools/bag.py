@@ -692,6 +692,20 @@ class BagWriter:
 # ---------------------------------------------------------------------------------------------
 # Reader
 
+def readable_bag(path) -> BagReader:
+    """A reader of the bag at `path`, its index read; ValueError naming what is wrong otherwise."""
+    if not Path(path).exists():
+        raise ValueError(f"{path}: no such bag")
+    try:
+        reader = BagReader(path)
+        reader.topics
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{path}: not a readable bag ({exc})") from None
+    if not reader.files:
+        raise ValueError(f"{path}: not a bag (no metadata.yaml and no .mcap file)")
+    return reader
+
+
 class BagReader:
     """Reads a bag directory (or one .mcap file): ours, stock rosbag2's, or one cut short by a crash.
 

@@ -33,8 +33,8 @@ import uuid
 from pathlib import Path
 
 from dispense_common.times import minute
-from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, outcome_name,
-                                     state_name, table)
+from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, device_of,
+                                     outcome_name, state_name, table)
 
 EXIT_OK = 0
 EXIT_ERROR = 1  # bad input, or the cell refused the request
@@ -177,7 +177,7 @@ class Watcher:
 
     def _on_record(self, msg) -> None:
         self.board.dose(msg.dose_id, msg.prescription_id, msg.medicine, msg.target_g, msg.measured_g,
-                        msg.tolerance_g, msg.outcome, msg.device.strip("/").split("/")[0], msg.error_text)
+                        msg.tolerance_g, msg.outcome, device_of(msg.device), msg.error_text)
 
     def discover(self, now: bool = False) -> None:
         """Subscribe to action feedback topics that have appeared since the last look."""
@@ -194,7 +194,7 @@ class Watcher:
             kind = next((t for t in types if t in FEEDBACK_TYPES), None)
             if kind is None:
                 continue
-            device = topic.strip("/").split("/")[0]
+            device = device_of(topic.removesuffix("/_action/feedback").rpartition("/")[0])
             # Best effort matches any publisher; a missed feedback is replaced by the next one.
             self._feedback[topic] = self.session.node.create_subscription(
                 message_class(kind), topic, lambda m, d=device: self._on_feedback(d, m.feedback),
@@ -272,13 +272,19 @@ def _exit_for(state: str, pid: str, reason: str) -> int:
 # ---------------------------------------------------------------------------------------------
 # Commands
 
-def prescription_message(rx: dict, path: str):
-    """The Prescription message of a prescription mapping (as dispense_tools.sign reads it),
-    its field types and ranges checked (rosidl's check_fields; off by default in Jazzy)."""
+def prescription_message(rx: dict, path: str | None = None):
+    """The Prescription message of a prescription mapping (as dispense_tools.sign reads it, the
+    demo writes it, master_node.fhir maps it), its field types and ranges checked (rosidl's
+    check_fields; off by default in Jazzy): CliError naming `path` (by default the id) and the
+    field. An amount written as a whole number is the float the message's float64 holds."""
     from dispense_msgs.msg import Prescription, PrescriptionItem
+
+    path = path or f"prescription {rx.get('id')!r}"
 
     def filled(msg, fields: dict, where: str):
         for name, value in fields.items():
+            if name == "amount" and type(value) is int:  # not a bool, which is no amount
+                value = float(value)
             try:
                 setattr(msg, name, value)
             except AssertionError as exc:
@@ -603,17 +609,12 @@ def cmd_record(args) -> int:
 
 
 def _check_bag(path: str) -> None:
-    from dispense_tools.bag import BagReader
+    from dispense_tools.bag import readable_bag
 
-    if not Path(path).exists():
-        raise CliError(f"{path}: no such bag")
     try:
-        reader = BagReader(path)
-        reader.topics
-    except (OSError, ValueError, KeyError) as exc:
-        raise CliError(f"{path}: not a readable bag ({exc})") from None
-    if not reader.files:
-        raise CliError(f"{path}: not a bag (no metadata.yaml and no .mcap file)")
+        readable_bag(path)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
 
 
 def cmd_play(args) -> int:

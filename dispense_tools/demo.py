@@ -21,9 +21,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from dispense_common.signing import ensure_dev_keys, load_private_key, signed
-from dispense_msgs.msg import DoseRecord, Prescription, PrescriptionItem, PrescriptionStatus, SimTruth
+from dispense_msgs.msg import DoseRecord, Prescription, PrescriptionStatus, SimTruth
 from dispense_tools.bag import BagReader
 from dispense_tools.bowl_operator import BowlOperator
+from dispense_tools.cli import prescription_message as to_message
 from dispense_tools.launcher import ROOT, Launcher, LaunchError, cell_with_client, load_cell
 from dispense_tools.progress import about_a_copy
 
@@ -48,13 +49,6 @@ def prescriptions(stamp: str) -> dict[str, dict]:
            "kind": "raw_herbs", "doses": 5, "notes": "herb paper Table 2",
            "items": [{"medicine": m, "amount": a, "unit": "mace"} for m, a in YI_GUAN_JIAN_MACE]}
     return {"granules": granules, "raw_herbs": raw}
-
-
-def to_message(d: dict) -> Prescription:
-    items = [PrescriptionItem(medicine=i["medicine"], amount=float(i["amount"]), unit=i["unit"],
-                              note=i.get("note", "")) for i in d["items"]]
-    fields = {k: v for k, v in d.items() if k != "items"}
-    return Prescription(items=items, **fields)
 
 
 class DemoClient(Node):
@@ -160,7 +154,11 @@ def main(argv=None) -> int:
     key = load_private_key(keys.private_key)
     orders = {kind: signed(d, key, keys.signer_id) for kind, d in wanted.items()}
 
-    cell = load_cell(args.cell)
+    try:
+        cell = load_cell(args.cell)
+    except LaunchError as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 2
     claw_keys = ensure_dev_keys(ROOT / "runs" / "dev_keys", "claw-cell-dev")  # same trusted folder
     master = {"require_signatures": True, "trusted_keys": str(keys.trusted)}
     claw_cell = {"signing_key": str(claw_keys.private_key), "signer_id": claw_keys.signer_id}
@@ -199,7 +197,7 @@ def main(argv=None) -> int:
     rows, bad = dose_table(client)
     print()
     print_rows(["dose", "medicine", "target g", "measured g", "true g", "error g", "tol", "", "sim s", "error"], rows)
-    sim_s = sum(float(r[8]) for r in rows)
+    sim_s = sum(r.device_time_s for r in client.records.values())
     print()
     print_rows(["prescription", "holds", "doses", "target g", "measured g", "true g"],
                receptacle_rows(client.records, client.truth, {o["id"]: kind for kind, o in orders.items()}))
@@ -213,7 +211,7 @@ def main(argv=None) -> int:
         print(f"demo: the bag {bag} does not read back: {exc}", file=sys.stderr)
         counts, bag_ok = {}, False
     print(f"\nsummary: {len(rows)} doses, {len(rows) - bad} within tolerance against ground truth, "
-          f"{bad} not; device time {sim_s:.0f} simulated s (summed over devices); wall {wall:.0f} s")
+          f"{bad} not; device time {sim_s:.0f} simulated s summed over the doses; wall {wall:.0f} s")
     for pid, st in sorted(client.status.items()):
         print(f"  {pid}: {STATES.get(st.state, st.state)} {st.done}/{st.total} {st.reason[:120] if st.state != 4 else ''}")
     print(f"bag: {bag} ({sum(counts.values())} messages, {counts.get('/dose_records', 0)} dose records)")

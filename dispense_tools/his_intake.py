@@ -42,9 +42,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from dispense_common import signing
-from dispense_msgs.msg import Prescription, PrescriptionItem
+from dispense_msgs.msg import Prescription
+from dispense_tools.cli import prescription_message as to_message
 from master_node import fhir
-from master_node.formulary import DATA_DIR, Formulary
+from master_node.formulary import DATA_DIR, Formulary, FormularyError
 
 INTAKE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 MAX_BODY_BYTES = 1 << 20  # assumption: a 40-item prescription Bundle is a few tens of kB
@@ -72,13 +73,6 @@ def convert(body: bytes, lookup: Callable[[str], str | None], expected: str | No
             "invalid", f"this endpoint takes a {expected}, not {kind!r}",
             kind if isinstance(kind, str) else None)]), structural=True)
     return fhir.to_prescription(resource, lookup)
-
-
-def to_message(rx: dict) -> Prescription:
-    items = [PrescriptionItem(medicine=i["medicine"], amount=i["amount"], unit=i["unit"],
-                              note=i["note"]) for i in rx["items"]]
-    fields = {k: v for k, v in rx.items() if k != "items"}
-    return Prescription(items=items, **fields)
 
 
 def accepted_outcome(rx_id: str) -> dict:
@@ -277,9 +271,10 @@ def _handler(node: HisIntake):
     return Handler
 
 
-def check(paths: list[str], data_dir: pathlib.Path = DATA_DIR) -> int:
-    """Prints each file's mapping or OperationOutcome; 1 if any is refused."""
-    refused, lookup = 0, medicine_codes(data_dir)
+def check(paths: list[str], lookup: Callable[[str], str | None]) -> int:
+    """Prints each file's mapping or OperationOutcome; 1 if any is refused. `lookup` is
+    `medicine_codes()`'s."""
+    refused = 0
     for path in paths:
         try:
             document = convert(pathlib.Path(path).read_bytes(), lookup)
@@ -301,7 +296,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="formulary data whose medicine names --check uses (default: the shipped)")
     args = parser.parse_args(remove_ros_args(argv)[1:])
     if args.check:
-        return check(args.check, args.data_dir)
+        try:
+            lookup = medicine_codes(args.data_dir)
+        except OSError as e:
+            print(f"his_intake: error: --data-dir {args.data_dir}: cannot read {e.filename}: {e.strerror}",
+                  file=sys.stderr)
+            return 1
+        except FormularyError as e:
+            print(f"his_intake: error: --data-dir {args.data_dir}: {e}", file=sys.stderr)
+            return 1
+        return check(args.check, lookup)
     rclpy.init(args=argv)
     node = None
     try:

@@ -35,6 +35,11 @@ SIM_LABEL, RECORDER_LABEL = "sim_hardware", "recorder"
 # waits for the devices' answers, themselves given within the device nodes' (60 s) as they stop
 # their doses and make their mechanisms safe.
 NODE_STOP_GRACE_S = 75.0
+# A process not gone this long after SIGKILL is stuck in the kernel (an uninterruptible wait on
+# a device); the others are stopped all the same.
+KILL_WAIT_S = 5.0
+# assumption: the cell's nodes are up and matched within a minute on a loaded CI machine.
+LISTENERS_WAIT_S = 60.0
 
 
 class LaunchError(RuntimeError):
@@ -47,8 +52,17 @@ def load_cell(path: str | os.PathLike) -> dict:
         cell = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise LaunchError(f"cannot read cell file {path}: {exc}") from exc
-    if not isinstance(cell, dict) or "nodes" not in cell:
+    if not isinstance(cell, dict) or not isinstance(cell.get("nodes"), list):
         raise LaunchError(f"cell file {path} has no 'nodes' list")
+    for i, node in enumerate(cell["nodes"]):
+        if not isinstance(node, dict):
+            raise LaunchError(f"cell file {path}: nodes[{i}] is not a mapping of name, module, ...")
+        missing = [key for key in ("name", "module") if not isinstance(node.get(key), str) or not node[key]]
+        if missing:
+            raise LaunchError(f"cell file {path}: nodes[{i}] has no {' and no '.join(missing)}")
+    sim = cell.get("sim")
+    if sim is not None and not (isinstance(sim, dict) and isinstance(sim.get("config"), str)):
+        raise LaunchError(f"cell file {path}: 'sim' has no 'config' (the simulation file)")
     cell["_dir"] = path.resolve().parent
     return cell
 
@@ -75,12 +89,14 @@ class Launcher:
                  bag: str | None = None, seed: int | None = None, extra_params: dict | None = None,
                  state_dir: pathlib.Path | None = None):
         self.cell = cell
-        # The master's ledger and the device nodes' dose journals belong together: one folder
-        # for all (their parameter files name runs/state when this is None).
-        self.state_dir = state_dir
-        self.run_dir = run_dir
+        # Paths are made absolute: the children start in ROOT, where a relative path would name
+        # another place than the caller's. The master's ledger and the device nodes' dose
+        # journals belong together: one folder for all (their parameter files name runs/state
+        # when this is None).
+        self.state_dir = None if state_dir is None else pathlib.Path(state_dir).absolute()
+        self.run_dir = pathlib.Path(run_dir).absolute()
         self.rate = rate
-        self.bag = bag
+        self.bag = None if bag is None else str(pathlib.Path(bag).absolute())
         self.seed = seed
         self.extra_params = extra_params or {}
         self.procs: list[tuple[str, subprocess.Popen]] = []
@@ -198,7 +214,11 @@ class Launcher:
                     os.killpg(proc.pid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
-                proc.wait(timeout=5)
+                try:
+                    proc.wait(timeout=KILL_WAIT_S)
+                except subprocess.TimeoutExpired:
+                    print(f"launcher: {label} (pid {proc.pid}) is still there {KILL_WAIT_S:g} s after "
+                          "SIGKILL; stopping the others", file=sys.stderr, flush=True)
 
 
 def _interrupt(signum, frame):
@@ -233,8 +253,12 @@ def cell_with_client(launcher: Launcher, make_client, listeners: int = 1, domain
     try:
         with stop_signals(_interrupt):
             launcher.start()
-            deadline = time.monotonic() + 60
-            while client.pub.get_subscription_count() < listeners and time.monotonic() < deadline:
+            deadline = time.monotonic() + LISTENERS_WAIT_S
+            while client.pub.get_subscription_count() < listeners:
+                if time.monotonic() > deadline:
+                    raise LaunchError(f"{client.pub.get_subscription_count()} of {listeners} subscribers "
+                                      f"on {client.pub.topic_name} within {LISTENERS_WAIT_S:g} s: what "
+                                      "it publishes would be missed")
                 time.sleep(0.05)
             yield client
     finally:

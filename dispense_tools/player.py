@@ -22,7 +22,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
-from dispense_tools.bag import BagMessage, BagReader, DefinitionNotFound, message_class, replay_qos
+from dispense_tools.bag import BagMessage, BagReader, DefinitionNotFound, message_class, readable_bag, replay_qos
 from dispense_tools.recorder import qos_to_rclpy
 
 PRESCRIPTIONS_TOPIC = "/prescriptions"
@@ -131,6 +131,15 @@ def _arguments(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     args = _arguments(remove_ros_args(argv)[1:])
+    if args.rate <= 0 or args.delay < 0:
+        print(f"player: {'--rate must be positive' if args.rate <= 0 else '--delay must not be negative'}",
+              file=sys.stderr)
+        return 2
+    try:
+        readable_bag(args.bag)
+    except ValueError as exc:
+        print(f"player: {exc}", file=sys.stderr)
+        return 1
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(True))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))

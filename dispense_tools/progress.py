@@ -40,6 +40,12 @@ def about_a_copy(status) -> bool:
     return status.code == DUPLICATE_PRESCRIPTION
 
 
+def device_of(path: str) -> str:
+    """A device as dose records and topics name it, by its whole namespace: a pharmacy's second
+    cell has a shelf_1 too ('/powder_2/shelf_1' -> 'powder_2/shelf_1', '/shelf_1' -> 'shelf_1')."""
+    return path.strip("/")
+
+
 def state_name(state: int) -> str:
     return STATE_NAMES[state] if 0 <= state < len(STATE_NAMES) else f"STATE_{state}"
 

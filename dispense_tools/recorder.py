@@ -17,6 +17,7 @@ import signal
 import sys
 import time
 from collections.abc import Iterable
+from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
@@ -206,6 +207,12 @@ def _arguments(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def topic_selector(args: argparse.Namespace) -> TopicSelector:
+    """The cell's topic set unless --topics or --all choose others; --regex adds to either."""
+    return TopicSelector(args.topics or (() if args.all else DEFAULT_TOPICS), all_topics=args.all,
+                         regex=args.regex, exclude=args.exclude)
+
+
 def spin_until_stopped(executor, stop: list, drain_s: float = DRAIN_S) -> None:
     """Spin until `stop` holds something, then drain_s more: what was published just before the
     stop (a stopping cell's last dose records) is still on its way, and belongs in the bag."""
@@ -219,13 +226,19 @@ def spin_until_stopped(executor, stop: list, drain_s: float = DRAIN_S) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
     args = _arguments(remove_ros_args(argv)[1:])
+    if Path(args.output).exists():
+        print(f"recorder: {args.output} already exists; a bag is never written into an existing folder",
+              file=sys.stderr)
+        return 1
+    try:
+        selector = topic_selector(args)
+    except re.error as exc:
+        print(f"recorder: {exc.pattern!r} is not a regular expression ({exc})", file=sys.stderr)
+        return 2
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(True))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    chosen = args.topics or args.all or args.regex
-    selector = TopicSelector(args.topics if chosen else DEFAULT_TOPICS, all_topics=args.all,
-                             regex=args.regex, exclude=args.exclude)
     writer = BagWriter(args.output, compression="" if args.compression == "none" else args.compression,
                        chunk_size=args.chunk_size, sync_topics=args.sync_topics)
     node = Recorder(writer, selector, queue_depth=args.queue_depth, flush_period_s=args.flush_period)

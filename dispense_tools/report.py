@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from dispense_tools.bag import BagReader  # noqa: E402
-from dispense_tools.progress import about_a_copy, state_name  # noqa: E402
+from dispense_tools.progress import about_a_copy, device_of, state_name  # noqa: E402
 
 # The switch is where the reading's rate falls below this share of the rate before it.
 # assumption: the coarse/fine controller's fine feed is about 10x slower than its coarse feed
@@ -73,14 +73,10 @@ def _ns(msg_time) -> int:
     return msg_time.sec * 1_000_000_000 + msg_time.nanosec
 
 
-def device_of(path: str) -> str:
-    """The device namespace of a node or device name: '/shelf_1/shelf_weigher' -> 'shelf_1'."""
-    return path.strip("/").split("/")[0]
-
-
-def cell_of(device: str) -> str:
-    """Devices of one kind share plots: 'shelf_1', 'shelf_2' -> 'shelf'."""
-    return re.sub(r"_\d+$", "", device)
+def kind_of(device: str) -> str:
+    """Devices of one kind share plots, whichever cell they are in: 'shelf_1', 'powder_2/shelf_2'
+    -> 'shelf'; 'herb_2/claw_cell' -> 'claw_cell'."""
+    return re.sub(r"_\d+$", "", device.rpartition("/")[2])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -563,15 +559,15 @@ def make_report(bag_path, out_html, calibration_json=None) -> list[Path]:
                      + ("the simulation's ground truth for every dose." if use_truth else
                         f"ground truth for {len(with_truth)} of {len(finished)} doses, so the load "
                         "cells' readings are used.") + "</p>")
-        for cell in sorted({cell_of(device_of(d.record.device)) for d in finished}):
-            group = [d for d in finished if cell_of(device_of(d.record.device)) == cell]
-            path = plot_errors(group, use_truth, cell, files / f"errors_{cell}.png")
+        for kind in sorted({kind_of(device_of(d.record.device)) for d in finished}):
+            group = [d for d in finished if kind_of(device_of(d.record.device)) == kind]
+            path = plot_errors(group, use_truth, kind, files / f"errors_{kind}.png")
             pngs.append(path)
             mean = np.mean([abs(_dose_error(d, use_truth)) for d in group])
-            paper = PAPER_MEAN_ERROR.get(cell)
-            parts.append(f"<p>{html.escape(cell)}: {len(group)} doses, mean absolute error "
+            paper = PAPER_MEAN_ERROR.get(kind)
+            parts.append(f"<p>{html.escape(kind)}: {len(group)} doses, mean absolute error "
                          f"{mean:.3f} g" + (f" ({html.escape(paper)})" if paper else "") + ".</p>"
-                         + _img(path, out_html, f"errors {cell}"))
+                         + _img(path, out_html, f"errors {kind}"))
     else:
         parts.append(_skipped("no finished doses in the bag"))
 

@@ -87,9 +87,10 @@ def _uuid(k: int) -> UUID:
 
 
 def write_run_bag(path, seed: int = 3, *, weights: bool = True, feedback: bool = True, records: bool = True,
-                  truth: bool = True, calibration: bool = True) -> dict:
+                  truth: bool = True, calibration: bool = True, namespace: str = "") -> dict:
     """Write the bag; returns {dose_id: (switch time on the cell clock since the goal started, or
-    None)} for the powder doses. Keyword flags leave parts out."""
+    None)} for the powder doses. Keyword flags leave parts out; `namespace` ("/powder_2") puts the
+    shelves and the lift under it, as a pharmacy's further powder cell has them."""
     rng = np.random.default_rng(seed)
     bag = _Bag(BagWriter(path))
     expected = {}
@@ -100,6 +101,7 @@ def write_run_bag(path, seed: int = 3, *, weights: bool = True, feedback: bool =
                 PrescriptionStatus(prescription_id="RX-1", state=PrescriptionStatus.ACCEPTED, total=4), 0.0)
     for k, d in enumerate(DOSES):
         start = now[d.shelf]
+        shelf = f"{namespace}/{d.shelf}"
         goal = _uuid(k + 1)
         t_dis, g_dis = discharge_curve(d, rng)
         t = start
@@ -111,7 +113,7 @@ def write_run_bag(path, seed: int = 3, *, weights: bool = True, feedback: bool =
                 samples = [(t, 0.0 if phase in ("moving", "checking tag", "extending") else d.target_g)]
             for ts, gs in samples:
                 if feedback:
-                    bag.put(f"/{d.shelf}/dispense_from_gallipot/_action/feedback", fb_type,
+                    bag.put(f"{shelf}/dispense_from_gallipot/_action/feedback", fb_type,
                             DispenseFromGallipot.Impl.FeedbackMessage(
                                 goal_id=goal, feedback=DispenseFromGallipot.Feedback(
                                     phase=SHELF_PHASES.index(phase), phase_name=phase, grams=gs,
@@ -120,28 +122,28 @@ def write_run_bag(path, seed: int = 3, *, weights: bool = True, feedback: bool =
                     reading = WeightReading(grams=gs, raw_counts=int(gs * 1000), stable=phase != "discharging")
                     reading.header.stamp = _time(ts)
                     reading.header.frame_id = f"{d.shelf}_spoon"
-                    bag.put(f"/{d.shelf}/weight", "dispense_msgs/msg/WeightReading", reading, ts)
+                    bag.put(f"{shelf}/weight", "dispense_msgs/msg/WeightReading", reading, ts)
             t = samples[-1][0] + PHASE_S.get(phase, 0.0)
             if phase == "returning" and feedback:
                 for j, position in enumerate((100.0, 200.0, 300.0)):
-                    bag.put("/lift/bring_bowl_to_shelf/_action/feedback",
+                    bag.put(f"{namespace}/lift/bring_bowl_to_shelf/_action/feedback",
                             "dispense_msgs/action/BringBowlToShelf_FeedbackMessage",
                             BringBowlToShelf.Impl.FeedbackMessage(
                                 goal_id=_uuid(100 + k), feedback=BringBowlToShelf.Feedback(
                                     position_mm=position, target_mm=300.0)), t - 1.0 + 0.3 * j)
         if feedback:
             status = GoalStatus(goal_info=GoalInfo(goal_id=goal), status=GoalStatus.STATUS_SUCCEEDED)
-            bag.put(f"/{d.shelf}/dispense_from_gallipot/_action/status", "action_msgs/msg/GoalStatusArray",
+            bag.put(f"{shelf}/dispense_from_gallipot/_action/status", "action_msgs/msg/GoalStatusArray",
                     GoalStatusArray(status_list=[status]), t)
         true_g = float(g_dis[-5:].mean()) + 0.02
         measured = float(g_dis[-1])
-        _record(bag, d.dose_id, d.medicine, d.target_g, measured, TOLERANCE_G["shelf"], f"/{d.shelf}",
+        _record(bag, d.dose_id, d.medicine, d.target_g, measured, TOLERANCE_G["shelf"], shelf,
                 start, t, records)
         if truth:
             bag.put("/sim/ground_truth", "dispense_msgs/msg/SimTruth",
-                    SimTruth(dose_id=d.dose_id, device=f"/{d.shelf}", destination="bowl", true_g=true_g), t)
+                    SimTruth(dose_id=d.dose_id, device=shelf, destination="bowl", true_g=true_g), t)
             bag.put("/sim/ground_truth", "dispense_msgs/msg/SimTruth",  # spilled: not in the dose
-                    SimTruth(dose_id=d.dose_id, device=f"/{d.shelf}", destination="spill", true_g=0.5), t)
+                    SimTruth(dose_id=d.dose_id, device=shelf, destination="spill", true_g=0.5), t)
         now[d.shelf] = t + 1.0
     _herb_packet(bag, rng, feedback, weights, records, truth)
     if records:

@@ -57,6 +57,24 @@ def test_feedback_goals_pair_with_records_of_the_same_device_and_target(tmp_path
     assert all(g.end_ns is not None for g in run.goals if g.device.startswith("shelf"))
 
 
+def test_a_further_cells_devices_are_named_by_their_whole_namespace(tmp_path):
+    """A pharmacy's second powder cell has a shelf_1 and a shelf_2 too: its doses pair with its
+    own shelves' feedback, and its shelves share the shelves' error plot."""
+    write_run_bag(tmp_path / "run", namespace="/powder_2")
+    run = load_run(tmp_path / "run")
+    assert [d.goal.device for d in run.doses] == ["powder_2/shelf_1", "powder_2/shelf_1", "powder_2/shelf_2",
+                                                  "claw_cell"]
+    assert [g.target for g in run.goals if g.device == "powder_2/shelf_1"] == [5.0, 3.0]
+    assert {g.device for g in run.goals} == {"powder_2/shelf_1", "powder_2/shelf_2", "powder_2/lift", "claw_cell"}
+    out = tmp_path / "report.html"
+    names = {p.name for p in make_report(tmp_path / "run", out)}
+    html = out.read_text()
+    assert {"errors_shelf.png", "errors_claw_cell.png"} <= names
+    assert len([n for n in names if n.startswith("dose_")]) == 4
+    assert "<td>powder_2/shelf_1</td>" in html and "<td>powder_2/shelf_2</td>" in html
+    assert "shelf: 3 doses" in html and "No feedback for" not in html
+
+
 def test_switch_found_in_the_report_where_the_bag_has_it(tmp_path):
     expected = write_run_bag(tmp_path / "run")
     out = tmp_path / "report.html"
