@@ -7,7 +7,7 @@ packet, average grasps, and the execution time in simulated device seconds.
 
     python -m bench.calibration_herb [--smoke]
 
-Table 3's order, measured over seeds 1-16 (the benchmark runs 1 and 2), each herb on a cell of
+Table 3's order, measured over seeds 1-16 (the benchmark runs 1-12), each herb on a cell of
 its own (table3). Interpolation between single database grasps carries each point's scatter into
 every width it gives, and extrapolates the 40-55 mm segment below 40 mm. The paper's line (eq. 2)
 regresses the width on the grams, whose own scatter flattens it, so its results spread less than
@@ -36,8 +36,9 @@ PACKING_SIGMA): the grams of a fixed-depth grasp follow it, and the densest-ROI 
 towards the tighter-packed places. Raked drawers are evenly packed and the packing field draws from
 a generator of its own, so Table 3 is unchanged to the last digit; Table 4 went from 1.16 / 1.21 /
 1.19 grasps and 979 / 1011 / 990 s to 1.46 / 1.42 / 1.38 grasps and 1098 / 1086 / 1063 s (with the
-drawers as they are now, 1.56 / 1.32 / 1.34 grasps and 1141 / 1033 / 1045 s, against the paper's
-1.57 / 1.53 / 1.30 and 1238 / 1211 / 1081 s). Tip
+drawers and turntable as they are now, over twelve experiments and six dispensing seeds, 1.51 /
+1.37 / 1.46 grasps and 1129 / 1044 / 1085 s, against the paper's 1.57 / 1.53 / 1.30 and 1238 /
+1211 / 1081 s). Tip
 depth scattered by the share of pushed-aside pieces under the claw (§3.2, "affected the depth of
 retrieval") was tried first: at a plausible size it moved the grasps by less than the seed noise.
 """
@@ -140,7 +141,7 @@ def calibrate(smoke: bool) -> tuple[list[dict], tuple[str, ...]]:
         print(f"calibration: the §3.1 experiment as an earlier run of the same code computed it ({path.name})")
         return pickle.loads(path.read_bytes())
     herbs = ("barbary_wolfberry",) if smoke else tuple(k for k, _, _ in YI_GUAN_JIAN)
-    seeds = (1,) if smoke else (1, 2)
+    seeds = (1,) if smoke else tuple(range(1, 13))
     iterations = 1 if smoke else cal.PAPER_ITERATIONS
     out = parallel_map(functools.partial(table3, herbs=herbs, iterations=iterations), seeds), herbs
     CACHE.mkdir(parents=True, exist_ok=True)
@@ -153,7 +154,14 @@ def calibrate(smoke: bool) -> tuple[list[dict], tuple[str, ...]]:
 
 
 def dispensing_seeds(smoke: bool) -> tuple[int, ...]:
-    return (101,) if smoke else (101, 102, 103)
+    """The dispensing runs' seeds: six, and twelve §3.1 experiments (calibrate), the runs taking
+    their calibration from the first six. With three and two, a change that only moved the
+    simulation's random draws along (the turntable's timing of a pour) took ours' worst herb in
+    bench.herb from 0.48 to 0.51 g and its grasps per packet from 1.80 to 1.86, across the target;
+    and Table 3's order of interpolation and least squares flips between samples of a few
+    experiments (R² means over experiments 1-2: 0.834 / 0.849, 1-4: 0.833 / 0.824, 1-8: 0.844 /
+    0.850, 1-12: 0.788 / 0.857)."""
+    return (101,) if smoke else tuple(range(101, 107))
 
 
 def run(smoke: bool = False) -> dict:
