@@ -153,6 +153,31 @@ def calibrate(smoke: bool) -> tuple[list[dict], tuple[str, ...]]:
     return out
 
 
+def truth_r2(experiment: dict) -> dict[str, float]:
+    """Each method's R² of one herb's §3.1 experiment on the grams that reached the pan
+    (simulation truth), for the retrieval round whose R² on the pan readings the method reports.
+    The experiment's `truths` follow its grasps in the order grasp_volume_experiment made them:
+    the database, interpolation's and least squares' results, refinement's rounds, ours'."""
+    truths = experiment["truths"]
+
+    def on_truth(results, start):
+        return cal.r_squared([s.target_g for s in results], truths[start:start + len(results)])
+
+    at = len(experiment["database"])
+    out = {}
+    for m in ("interpolation", "least_squares"):
+        out[m] = on_truth(experiment[f"{m}.results"], at)
+        at += len(experiment[f"{m}.results"])
+    # Algorithm 1 reports the R² of its last iteration's first round, or of its second when it
+    # kept that round's equation.
+    rounds, k = experiment["refinement"].rounds, len(experiment["ours.results"])
+    last_r1, last_r2 = rounds[-2 * k:-k], rounds[-k:]
+    kept = cal.r_squared([s.target_g for s in last_r2], [s.grams for s in last_r2]) == experiment["refinement"].r2
+    out["refinement"] = on_truth(last_r2 if kept else last_r1, at + len(rounds) - (k if kept else 2 * k))
+    out["ours"] = on_truth(experiment["ours.results"], at + len(rounds))
+    return out
+
+
 def dispensing_seeds(smoke: bool) -> tuple[int, ...]:
     """The dispensing runs' seeds: six, and twelve §3.1 experiments (calibrate), the runs taking
     their calibration from the first six. With three and two, a change that only moved the
@@ -190,9 +215,22 @@ def run(smoke: bool = False) -> dict:
     rows.append(["mean"] + [v for m in PAPER_METHODS for v in (figures[f"herb.{m}.r2_paper_mean"],
                                                                round(figures[f"herb.{m}.r2_mean"], 3))]
                 + [round(figures["herb.ours.r2_mean"], 3)])
-    print_table("Table 3: R² of the retrieval results (paper | this simulation; R² from the pan readings)",
-                ["herb", "interp paper", "interp sim", "LSR paper", "LSR sim", "refine paper", "refine sim",
-                 "ours sim"], rows)
+    print_table("Table 3: R² of the retrieval results (paper | this simulation; R² from the pan readings, as the "
+                "paper's)", ["herb", "interp paper", "interp sim", "LSR paper", "LSR sim", "refine paper", "refine sim",
+                             "ours sim"], rows)
+    # The same rounds scored on the true grams: the pan reads in 0.1 g steps, and a piece may
+    # fall from the claw after the reading.
+    on_truth = {h: [truth_r2(e[h]) for e in experiments] for h in herbs}
+    rows = []
+    for h in herbs:
+        for m in (*PAPER_METHODS, "ours"):
+            figures[f"herb.{m}.r2_truth.{h}"] = round(_mean([t[m] for t in on_truth[h]]), 4)
+        rows.append([HERBS[h].name] + [round(figures[f"herb.{m}.r2_truth.{h}"], 3) for m in (*PAPER_METHODS, "ours")])
+    for m in (*PAPER_METHODS, "ours"):
+        figures[f"herb.{m}.r2_truth_mean"] = round(_mean([figures[f"herb.{m}.r2_truth.{h}"] for h in herbs]), 4)
+    rows.append(["mean"] + [round(figures[f"herb.{m}.r2_truth_mean"], 3) for m in (*PAPER_METHODS, "ours")])
+    print_table("Table 3 on the grams that reached the pan (simulation truth), the same retrieval rounds",
+                ["herb", "interp sim", "LSR sim", "refine sim", "ours sim"], rows)
 
     sim_s = 0.0
     t4 = {}
