@@ -253,8 +253,7 @@ class Formulary:
         self._medicines = {med.code: med for med, _ in medicines}
         self._aliases = _aliases(medicines)
         self._rules = sorted(rules, key=lambda r: r.id)
-        self._layout = _load_layout(self._data_dir)
-        self._packets = _load_packets(self._data_dir)
+        self._layout, self._packets = _load_cells(self._data_dir)
         self._db = open_database(path)
         self._db.executescript(f"BEGIN; {_SCHEMA} COMMIT;")
         with transaction(self._db):
@@ -713,18 +712,6 @@ def cell_files(data_dir: pathlib.Path) -> list[pathlib.Path]:
     return sorted(data_dir.glob("powder_cell*.yaml")) + sorted(data_dir.glob("herb_cell*.yaml"))
 
 
-def _load_layout(data_dir: pathlib.Path) -> dict[str, tuple[str, Container]]:
-    """Every container of the cell files by id, with the name of the file it is in."""
-    layout: dict[str, tuple[str, Container]] = {}
-    for path in cell_files(data_dir):
-        for box in _load_containers(path):
-            if box.id in layout:
-                raise FormularyError(f"{box.id} is in both {layout[box.id][0]} and {path.name} of "
-                                     f"{data_dir}: give each further cell a namespace of its own")
-            layout[box.id] = (path.name, box)
-    return layout
-
-
 # assumption: the example cell's turntable has eight packet holders (sim_hardware/claw_firmware.py)
 DEFAULT_PACKETS = 8
 
@@ -737,10 +724,21 @@ def cell_packets(doc: dict, name: str) -> int:
     return n
 
 
-def _load_packets(data_dir: pathlib.Path) -> dict[str, int]:
-    """Each herb cell's packet holders, by cell name."""
-    docs = [(path.name, _read_yaml(path)) for path in cell_files(data_dir)]
-    return {doc["cell"]: cell_packets(doc, name) for name, doc in docs if doc["form"] == "raw_herbs"}
+def _load_cells(data_dir: pathlib.Path) -> tuple[dict[str, tuple[str, Container]], dict[str, int]]:
+    """From the cell files: every container by id, with the name of the file it is in; and each
+    herb cell's packet holders, by cell name."""
+    layout: dict[str, tuple[str, Container]] = {}
+    packets: dict[str, int] = {}
+    for path in cell_files(data_dir):
+        doc = _read_yaml(path)
+        for box in _load_containers(doc):
+            if box.id in layout:
+                raise FormularyError(f"{box.id} is in both {layout[box.id][0]} and {path.name} of "
+                                     f"{data_dir}: give each further cell a namespace of its own")
+            layout[box.id] = (path.name, box)
+        if doc["form"] == "raw_herbs":
+            packets[doc["cell"]] = cell_packets(doc, path.name)
+    return layout, packets
 
 
 def _differences(listed: Container, recorded: Container) -> list[tuple[str, object, object]]:
@@ -757,8 +755,7 @@ def _hsv_json(box: Container) -> str | None:
     return json.dumps(box.hsv) if box.hsv is not None else None
 
 
-def _load_containers(path: pathlib.Path) -> list[Container]:
-    doc = _read_yaml(path)
+def _load_containers(doc: dict) -> list[Container]:
     cell, form = doc["cell"], doc["form"]
     prefix = doc.get("namespace", "").strip("/")
     prefix = prefix + "/" if prefix else ""

@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dispense_tools.bag import BagReader
-from dispense_tools.golden import replay
+from dispense_tools.golden import recorded_doses, replay
 from tests.ros_graph import fresh_domain_id
 
 BAGS = sorted(p.parent for p in (pathlib.Path(__file__).resolve().parents[3] / "bags").glob("*/scenario.yaml"))
@@ -41,8 +41,7 @@ def _statuses(bag):
 def test_redispensing_a_golden_bag_gives_the_recorded_doses(bag, tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(fresh_domain_id()))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    recorded = {m.message.dose_id: m.message
-                for m in BagReader(bag).messages(["/dose_records"], deserialize=True)}
+    recorded = recorded_doses(bag)
     # A bag recorded again without its prescriptions would compare nothing with nothing.
     assert _statuses(bag), f"{bag.name} holds no prescription status"
     assert recorded or bag.name == "rejected", f"{bag.name} holds no dose record"
