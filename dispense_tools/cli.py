@@ -156,8 +156,7 @@ class Watcher:
 
         self.session = session
         self.board = board
-        self.statuses_seen: dict[str, int] = {}  # prescription id -> statuses received
-        self.last_status: dict[str, object] = {}  # prescription id -> the latest of them
+        self.statuses: dict[str, list] = {}  # prescription id -> its statuses, as received
         node = session.node
         # Depths as the master's publishers (dispense_msgs / master_node QoS), so the whole
         # latched history arrives.
@@ -168,8 +167,7 @@ class Watcher:
         self._next_discovery = 0.0
 
     def _on_status(self, msg) -> None:
-        self.statuses_seen[msg.prescription_id] = self.statuses_seen.get(msg.prescription_id, 0) + 1
-        self.last_status[msg.prescription_id] = msg
+        self.statuses.setdefault(msg.prescription_id, []).append(msg)
         if about_a_copy(msg):  # the order itself goes on: the board keeps its state
             return
         self.board.prescription(msg.prescription_id, state_name(msg.state), msg.done, msg.total,
@@ -299,6 +297,24 @@ def prescription_message(rx: dict, path: str | None = None):
     return msg
 
 
+def _answer_to_submission(session: Session, statuses: dict, pid: str, before: int, timeout_s: float):
+    """The master's answer to a prescription just published, given how many statuses under its
+    id had arrived before. A new id's first status is the answer. An id the master already holds
+    can only be answered REJECTED (a copy); meanwhile the order under that id goes on publishing
+    its own progress, which is no answer to this submission."""
+    from dispense_msgs.msg import PrescriptionStatus
+
+    def answer():
+        new = statuses.get(pid, [])[before:]
+        if before:
+            new = [s for s in new if s.state == PrescriptionStatus.REJECTED]
+        return new[0] if new else None
+
+    if not session.spin_until(lambda: answer() is not None, timeout_s):
+        raise CliError(f"the master sent no status for {pid} within {timeout_s:g} s", EXIT_NO_CELL)
+    return answer()
+
+
 def cmd_submit(args) -> int:
     from dispense_common import signing
     from dispense_msgs.msg import Prescription
@@ -320,13 +336,10 @@ def cmd_submit(args) -> int:
         watcher = Watcher(session, board)
         publisher = session.node.create_publisher(Prescription, PRESCRIPTIONS_TOPIC, 50)
         watcher.wait_for_master(need_subscriber=True)
-        before = watcher.statuses_seen.get(msg.id, 0)
+        before = len(watcher.statuses.get(msg.id, []))
         publisher.publish(msg)
-        if not session.spin_until(lambda: watcher.statuses_seen.get(msg.id, 0) > before, args.timeout):
-            raise CliError(f"the master sent no status for {msg.id} within {args.timeout:g} s",
-                           EXIT_NO_CELL)
-        answer = watcher.last_status[msg.id]
-        if about_a_copy(answer):  # this submission was refused; the order under its id is another's
+        answer = _answer_to_submission(session, watcher.statuses, msg.id, before, args.timeout)
+        if before or about_a_copy(answer):  # this submission was refused; the order under its id is another's
             raise CliError(f"{msg.id} REJECTED: {answer.code}: {answer.reason}", EXIT_REJECTED)
         if args.watch:
             return watcher.run(msg.id, f"dispense: {msg.id}")
