@@ -78,10 +78,10 @@ def spinning(domain_id: int, *factories):
         yield nodes
     finally:
         executor.shutdown()
+        spinner.join(timeout=5)
         for node in nodes:
             node.destroy_node()
         rclpy.shutdown(context=context)
-        spinner.join(timeout=5)
 
 
 @contextlib.contextmanager

@@ -37,9 +37,9 @@ def active_device(node_class, namespace: str, sim_device: str, state_dir, **para
         yield node
     finally:
         executor.shutdown()
+        spinner.join(timeout=5)  # before the node goes, or its last wait holds a destroyed action server
         node.destroy_node()
         rclpy.shutdown(context=context)
-        spinner.join(timeout=5)
 
 
 def dose(shelf, dose_id: str):

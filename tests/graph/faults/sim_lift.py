@@ -50,8 +50,8 @@ def spun_lift(**parameters):
             yield lift, peer
         finally:
             executor.shutdown()
-            peer.destroy_node()
             spinner.join(timeout=5)
+            peer.destroy_node()
 
 
 @contextlib.contextmanager

@@ -49,9 +49,9 @@ def test_sim_time_is_followed_off_the_nodes_executor():
         finally:
             follower.close()
             executor.shutdown()
+            spinner.join(timeout=5)
             node.destroy_node()
             rclpy.shutdown(context=context)
-            spinner.join(timeout=5)
 
 
 def test_a_node_on_wall_time_gets_no_companion():

@@ -105,6 +105,6 @@ def test_a_lift_that_does_not_arrive_in_time_is_released(tmp_path):
         finally:
             stop.set()
             executor.shutdown()
-            lift.destroy_node()
             spinner.join(timeout=5)
+            lift.destroy_node()
         shelf.trigger_deactivate()
