@@ -12,7 +12,7 @@ string medicine
 string container         # gallipot "shelf_1/slot_3" or drawer "drawer_2"
 string container_tag     # identity tag read before dispensing
 string lot               # stock lot that filled the container
-string device            # node that dispensed it, e.g. /shelf_1/shelf_weigher
+string device            # namespace of the device that dispensed it, e.g. /shelf_1 or /claw_cell
 float64 target_g
 float64 measured_g       # the device's own load cell
 float64 tolerance_g
