@@ -310,9 +310,16 @@ def _answer_to_submission(session: Session, statuses: dict, pid: str, before: in
             new = [s for s in new if s.state == PrescriptionStatus.REJECTED]
         return new[0] if new else None
 
+    def refusal():
+        return next((s for s in statuses.get(pid, [])[before:] if about_a_copy(s)), None)
+
     if not session.spin_until(lambda: answer() is not None, timeout_s):
         raise CliError(f"the master sent no status for {pid} within {timeout_s:g} s", EXIT_NO_CELL)
-    return answer()
+    if not before and not about_a_copy(answer()):
+        # The latched history of an order already under this id may come later than the settle
+        # allowed it, and its first status ahead of the refusal of this copy.
+        session.spin_until(lambda: refusal() is not None, LATCH_SETTLE_S)
+    return refusal() or answer()
 
 
 def cmd_submit(args) -> int:
@@ -343,7 +350,7 @@ def cmd_submit(args) -> int:
             raise CliError(f"{msg.id} REJECTED: {answer.code}: {answer.reason}", EXIT_REJECTED)
         if args.watch:
             return watcher.run(msg.id, f"dispense: {msg.id}")
-        state, reason = board.state_of(msg.id), board.reason_of(msg.id)
+        state, reason = state_name(answer.state), ": ".join(s for s in (answer.code, answer.reason) if s)
         code = _exit_for(state, msg.id, reason)  # raises for REJECTED
         print(f"{msg.id}: {state}" + (f" ({reason})" if reason else ""))
         return code

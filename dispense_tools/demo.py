@@ -95,8 +95,14 @@ class DemoClient(Node):
                 self.truth[msg.dose_id] = self.truth.get(msg.dose_id, 0.0) + msg.true_g
 
     def finished(self, ids) -> bool:
+        """Whether each prescription has its final status and the dose records it counts (they
+        come on another topic, which DDS does not order against the statuses)."""
         with self.lock:
-            return all(i in self.status and self.status[i].state in (2, 4, 5) for i in ids)
+            recorded: dict[str, int] = {}
+            for r in self.records.values():
+                recorded[r.prescription_id] = recorded.get(r.prescription_id, 0) + 1
+            return all(i in self.status and self.status[i].state in (2, 4, 5)
+                       and recorded.get(i, 0) >= self.status[i].done for i in ids)
 
 
 def dose_table(client: DemoClient) -> tuple[list[list], int]:

@@ -119,7 +119,7 @@ def run(cell_file: str, seed: int, faults: list, orders: list, workdir: pathlib.
         unfinished = [i for i in ids if not client.finished([i])]
         if unfinished:
             raise GoldenError(f"{', '.join(unfinished)} did not end within {timeout_s:g} s")
-        time.sleep(1.0)  # ground truth and the last record reach the recorder
+        time.sleep(1.0)  # the last ground truth, which trails the last record, reaches the recorder
     return client
 
 

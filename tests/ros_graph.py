@@ -97,6 +97,49 @@ def python_cmd(*args: str) -> list[str]:
     return [sys.executable, *args]
 
 
+# `dispense` commands that take no --timeout: they do not wait for the cell.
+OFFLINE_COMMANDS = {"record", "play", "report", "calibrate", "reassign-container"}
+CLI_TIMEOUT_S = 30.0  # for the master and the devices, against 5 s by default: the graph may be busy
+
+
+def dispense_cli(env: dict, command: str, *args: str, cwd=None) -> subprocess.CompletedProcess:
+    """One `dispense` run in a process of its own, bounded by `timeout`, its output captured."""
+    wait = [] if command in OFFLINE_COMMANDS else ["--timeout", f"{CLI_TIMEOUT_S:g}"]
+    return subprocess.run(["timeout", "-s", "TERM", "-k", "5", "90",
+                           *python_cmd("-m", "dispense_tools.cli", command, *args, *wait)],
+                          cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
+
+
+def read_line(stream, timeout_s: float) -> str | None:
+    """The next line of a process's text pipe, stripped; None if none came within timeout_s.
+    Read through the stream's own buffer: select() on the pipe misses lines already buffered by
+    an earlier readline, and would wait out its timeout with the line in hand."""
+    got = []
+    reader = threading.Thread(target=lambda: got.append(stream.readline()), daemon=True)
+    reader.start()
+    reader.join(timeout_s)
+    return got[0].strip() if got and got[0] else None
+
+
+def wait_for_line(stream, text: str, timeout_s: float) -> bool:
+    """Whether a line containing text comes from a process's text pipe within timeout_s (False
+    at once should the process end first); read as read_line reads."""
+    found, ended = [], threading.Event()
+
+    def pump():
+        try:
+            for line in stream:
+                if text in line:
+                    found.append(line)
+                    return
+        finally:
+            ended.set()
+
+    threading.Thread(target=pump, daemon=True).start()
+    ended.wait(timeout_s)
+    return bool(found)
+
+
 def wait_until(predicate, timeout_s: float, interval_s: float = 0.05) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

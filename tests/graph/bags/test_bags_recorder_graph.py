@@ -6,7 +6,6 @@ started with a bounded lifetime in its own process group and stopped by its PID.
 import contextlib
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -19,7 +18,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dispense_tools.bag import BagReader
 from tests import ros_graph
-from tests.ros_graph import running, stop
+from tests.ros_graph import read_line, running, stop
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[2]
@@ -42,12 +41,6 @@ def started(args: list, env: dict):
         finally:
             stop(proc)  # before its pipe closes under it
             proc.stdout.close()
-
-
-def read_line(proc: subprocess.Popen, timeout: float) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout)
-    assert ready, "no output in time"
-    return proc.stdout.readline().strip()
 
 
 def wait_for(condition, timeout: float, what: str):
@@ -79,7 +72,8 @@ def test_sigkill_mid_run_keeps_every_record_flushed_before_it(tmp_path):
     bag = tmp_path / "run"
     with started(recorder_args(bag), env) as recorder, \
          started([HERE / "bag_publisher.py", "--doses", "8", "--duration", "30"], env) as publisher:
-        lines = [read_line(publisher, 30) for _ in range(8)]
+        lines = [read_line(publisher.stdout, 30) for _ in range(8)]
+        assert None not in lines, lines
         assert lines[-1].startswith("dose 7 ")
         # Dose records are fsynced as they arrive: all eight are in the file while it is written.
         on_disk = wait_for(lambda: (items := contents(bag)) and len(on("/dose_records", items)) == 8 and items,
@@ -131,17 +125,21 @@ def test_sigint_closes_the_bag_and_the_player_replays_it_latched_and_with_clock(
         assert SeekingReader(f, validate_crcs=True).get_summary().statistics.message_count == len(recorded)
 
     with started([HERE / "bag_listener.py"], env) as listener:
-        assert read_line(listener, 30) == "listening"
-        with started(["-m", "dispense_tools.player", bag, "--clock", "50", "--rate", "2"], env) as player:
+        assert read_line(listener.stdout, 30) == "listening"
+        # --delay: the doses go out in the playback's first tenth of a second, so the player's
+        # volatile writers must have matched the listener by then, on a machine however busy.
+        with started(["-m", "dispense_tools.player", bag, "--clock", "50", "--rate", "2", "--delay", "3"],
+                     env) as player:
             assert player.wait(timeout=40) == 0
-        heard = json.loads(read_line(listener, 40))
+        heard = json.loads(read_line(listener.stdout, 40))
     assert heard["status"] == ["rx-1 DONE"]  # only a transient-local publisher matches that subscription
     assert heard["doses"] == ["0", "1", "2"]
     assert [int(w) for w in heard["weights"]] == on("/shelf_1/weight", recorded)
-    # Played at rate 2: the telemetry arrives over half the time it was recorded over.
+    # Played at rate 2: the telemetry arrives over half the time it was recorded over (1.5 s of 3 s;
+    # the margin is for a busy machine's late first or last arrival).
     recorded_span = [m.log_time_ns for m in reader.messages(["/shelf_1/weight"])]
     played_span = heard["weight_wall_s"][-1] - heard["weight_wall_s"][0]
-    assert abs(played_span - (recorded_span[-1] - recorded_span[0]) / 2e9) < 0.25
+    assert abs(played_span - (recorded_span[-1] - recorded_span[0]) / 2e9) < 0.5
     first, last = reader.time_range_ns
     assert heard["clock_ns"] == sorted(heard["clock_ns"])
     assert first <= heard["clock_ns"][0] and heard["clock_ns"][-1] <= last + 10**9

@@ -4,15 +4,15 @@
 The stand-in (fake_master.py) runs in its own process on this test's own ROS_DOMAIN_ID; every
 `dispense` run is a separate process with a bounded lifetime, stopped by its PID.
 """
-import select
+import os
+import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
 
 from dispense_tools import cli
-from tests.ros_graph import graph_env, python_cmd, running, stop
+from tests.ros_graph import dispense_cli, graph_env, python_cmd, running, stop, wait_for_line
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[2]
@@ -36,23 +36,8 @@ def master():
         yield env
 
 
-def wait_for_line(stream, text: str, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while (left := deadline - time.monotonic()) > 0:
-        ready, _, _ = select.select([stream], [], [], left)
-        if ready:
-            line = stream.readline()
-            if not line:  # the process has gone
-                return False
-            if text in line:
-                return True
-    return False
-
-
 def dispense(env, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
-                           *python_cmd("-m", "dispense_tools.cli", *args)],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=90)
+    return dispense_cli(env, *args, cwd=REPO)
 
 
 def rx_file(tmp_path, rx_id: str, doses: int = 1) -> str:
@@ -178,10 +163,13 @@ def test_a_copy_refused_as_a_duplicate_fails_its_submit_and_does_not_end_the_wat
 
 def test_watch_of_everything_ends_cleanly_on_ctrl_c(master, tmp_path):
     assert dispense(master, "submit", rx_file(tmp_path, "RX-G4")).returncode == 0
-    result = subprocess.run(["timeout", "--preserve-status", "-s", "INT", "8", *python_cmd("-m", "dispense_tools.cli", "watch")],
-                            cwd=REPO, env=master, capture_output=True, text=True, timeout=30)
-    assert result.returncode == 0, result.stderr
-    assert "Traceback" not in result.stderr and "RX-G4" in result.stdout  # the latched history
+    with running(python_cmd("-m", "dispense_tools.cli", "watch"), master, lifetime_s=60, cwd=REPO,
+                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as watch:
+        assert wait_for_line(watch.stdout, "RX-G4", 30)  # the latched history, shown
+        os.kill(watch.pid, signal.SIGINT)  # `timeout` passes it on, as a terminal's Ctrl-C reaches the watch
+        _, err = watch.communicate(timeout=30)
+    assert watch.returncode == 0, err
+    assert "Traceback" not in err
 
 
 def test_record_a_run_then_report_it(master, tmp_path):

@@ -4,7 +4,6 @@ key, and each signed request is single-use by its request_id. Every request that
 authentication is kept in the ledger."""
 import json
 import shutil
-import subprocess
 import threading
 
 import pytest
@@ -17,7 +16,7 @@ from dispense_msgs.msg import ClawCalibration, Prescription, PrescriptionStatus
 from dispense_msgs.srv import CancelPrescription, CountStock, ExchangeBowl, Refill, SetClawCalibration
 from dispense_tools.his_intake import to_message
 from master_node.formulary import DATA_DIR
-from tests.ros_graph import graph_env, python_cmd, running, spinning_node, wait_until
+from tests.ros_graph import dispense_cli, graph_env, python_cmd, running, spinning_node, wait_until
 
 pytestmark = pytest.mark.timeout(120)
 TIMEOUT_S = 30.0
@@ -117,17 +116,13 @@ def test_a_stock_count_sets_the_book_only_when_signed(master):
 
 
 def test_the_stock_card_shows_the_signed_count_and_not_the_refused_ones(master):
-    card = subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
-                           *python_cmd("-m", "dispense_tools.cli", "stock-card", "drawer_2")],
-                          env=master["env"], capture_output=True, text=True, timeout=90)
+    card = dispense_cli(master["env"], "stock-card", "drawer_2")
     assert card.returncode == 0, card.stderr
     *rows, summary = card.stdout.splitlines()
     assert rows[-1].split()[2:5] == ["count", "-80.00", "420.00"] and rows[-1].endswith("raked level after EMPTY")
     assert sum(" count " in row for row in rows) == 1  # the unsigned, replayed and too large ones left no move
     assert summary.startswith("drawer_2 (BEISHASHEN ") and summary.endswith("420.0 g on the book")
-    unknown = subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60",
-                              *python_cmd("-m", "dispense_tools.cli", "stock-card", "drawer_9")],
-                             env=master["env"], capture_output=True, text=True, timeout=90)
+    unknown = dispense_cli(master["env"], "stock-card", "drawer_9")
     assert unknown.returncode == 1 and "the formulary has no container 'drawer_9'" in unknown.stderr
 
 

@@ -41,8 +41,8 @@ def test_sim_time_is_followed_off_the_nodes_executor():
             fired = []
             node.create_timer(5.0, lambda: fired.append(node.get_clock().now().nanoseconds))  # sim seconds
             for sec in range(101, 112):
-                publish(sec)
-                assert wait_until(lambda: node.get_clock().now().nanoseconds == sec * 10**9, 5)
+                # /clock is best effort: a sample lost is sent again, as a simulator's next tick would be
+                assert wait_until(lambda: publish(sec) or node.get_clock().now().nanoseconds == sec * 10**9, 5)
             # Due at 105 and 110 simulated seconds, however little wall time has passed.
             assert wait_until(lambda: len(fired) >= 2, 5), f"sim-time timer fired at {fired}"
             assert fired[0] >= 105 * 10**9

@@ -12,7 +12,7 @@ import pytest
 from dispense_msgs.msg import PrescriptionStatus
 from tests.graph.cell_client import running_cell
 from tests.graph.powder.test_powder_cell import granules
-from tests.ros_graph import python_cmd
+from tests.ros_graph import dispense_cli
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -21,8 +21,7 @@ SECOND = granules("RX-BOWL-2", [("Chinese Angelica", 0.6, "g")], doses=1)
 
 
 def dispense(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["timeout", "-s", "TERM", "-k", "5", "60", *python_cmd("-m", "dispense_tools.cli", *args)],
-                          env=dict(os.environ), capture_output=True, text=True, timeout=90)
+    return dispense_cli(dict(os.environ), *args)
 
 
 def test_the_next_prescription_waits_for_the_bowl_to_be_taken_away(tmp_path):

@@ -1,6 +1,10 @@
-"""The demo's table of what the bowl and each packet hold, from the dose records and the truth."""
-from dispense_msgs.msg import DoseRecord
-from dispense_tools.demo import receptacle_rows
+"""The demo's table of what the bowl and each packet hold, from the dose records and the truth, and
+when the demo has all of them."""
+import threading
+import types
+
+from dispense_msgs.msg import DoseRecord, PrescriptionStatus
+from dispense_tools.demo import DemoClient, receptacle_rows
 
 
 def record(pid, item, packet, target, measured):
@@ -18,3 +22,15 @@ def test_granules_fill_one_bowl_and_raw_herbs_each_packet():
     assert rows == [["RX-G", "bowl", 3, "2.00", "2.00", "2.03"],
                     ["RX-H", "packet 2", 2, "21.90", "22.10", "22.12"],
                     ["RX-H", "packet 10", 1, "9.40", "9.00", "-"]]
+
+
+def test_a_prescription_is_finished_only_once_the_records_its_final_status_counts_have_come():
+    client = types.SimpleNamespace(lock=threading.Lock(), records={},
+                                   status={"RX-G": PrescriptionStatus(prescription_id="RX-G", state=4, done=2, total=2),
+                                           "RX-BAD": PrescriptionStatus(prescription_id="RX-BAD", state=2)})
+    assert DemoClient.finished(client, ["RX-BAD"])  # rejected: nothing to record
+    client.records["RX-G/0/0/0"] = record("RX-G", 0, 0, 0.6, 0.61)
+    assert not DemoClient.finished(client, ["RX-G", "RX-BAD"])  # DONE 2/2 came before its second record
+    client.records["RX-G/1/0/0"] = record("RX-G", 1, 0, 0.8, 0.79)
+    assert DemoClient.finished(client, ["RX-G", "RX-BAD"])
+    assert not DemoClient.finished(client, ["RX-G", "RX-NEVER"])
