@@ -29,8 +29,8 @@ from dispense_tools.scale_service import ScaleChecks
 from dispense_tools.spin import spin_until_signal
 from shelf_weigher_node.driver import ShelfWeigherDriver, weight_sample
 from shelf_weigher_node.learner_file import LearnerFile
-from shelf_weigher_node.sequence import (DEVICE_FAULT, DispenseOutcome, DispenseRequest, DispenseSequence,
-                                         SequenceError)
+from shelf_weigher_node.sequence import (DEVICE_FAULT, LOAD_CELL_RESOLUTION_G, DispenseOutcome, DispenseRequest,
+                                         DispenseSequence, SequenceError)
 from shelf_weigher_node.spoon import SpoonWatch
 
 Goal = DispenseFromGallipot.Goal
@@ -54,8 +54,8 @@ class ShelfWeigherNode(DeviceNode):
         self._declare("lift_timeout_s", 300.0, "longest wait for the bowl, wall seconds")
         self._declare("load_cell_capacity_g", 1000.0, "the spoon's load cell capacity (powder paper §2.2.2: up "
                       "to 1 kg): a scale check takes test weights of 5-100 % of it")
-        self._declare("load_cell_resolution_g", 0.01, "the load cell's display step (powder paper §2.2.2: "
-                      "0.01 g), the finest tolerance of a scale check")
+        self._declare("load_cell_resolution_g", LOAD_CELL_RESOLUTION_G, "the load cell's display step (powder "
+                      "paper §2.2.2: 0.01 g), the finest tolerance of a scale check or a dose")
         self.open_journal()
         # Beside the journal and named as it is: what this shelf has learned of its powders.
         self._learner_file = LearnerFile(self.journal.path.with_suffix(".learner.json"), self.get_logger())
@@ -95,7 +95,8 @@ class ShelfWeigherNode(DeviceNode):
         self.sequence = DispenseSequence(self.driver, shelf=self.param("shelf"), slots=self.param("slots"),
                                          bring_bowl=self._bring_bowl, release_bowl=self._release_bowl,
                                          learner_file=self._learner_file, log=self.get_logger(),
-                                         journal=self.journal, spoon=self._spoon, finished=self._finished)
+                                         journal=self.journal, spoon=self._spoon, finished=self._finished,
+                                         resolution_g=self.param("load_cell_resolution_g"))
         # First: it stops a controller left busy by a node that died (RATE would be refused).
         self.sequence.home()
         self.clear_fault("platform", f"shelf {self.param('shelf')}: homed again, its platform in")

@@ -43,6 +43,7 @@ SPOON_EMPTY_G = 0.05
 # the powder paper's ±0.2 g dose tolerance (§1), so neither noise nor a harmless residue
 # trips it.
 EMPTY_SPOON_BAND_G = 0.1
+LOAD_CELL_RESOLUTION_G = 0.01  # the spoon's load cell display step (powder paper §2.2.2)
 
 
 class SequenceError(Exception):
@@ -84,7 +85,8 @@ class DispenseOutcome:
 class DispenseSequence:
     def __init__(self, driver, shelf: int, slots: int, bring_bowl: Callable, release_bowl: Callable,
                  learner_file: LearnerFile | None = None, log=None, move_timeout_s: float = 60.0,
-                 journal=None, spoon=None, finished: dict[str, DispenseOutcome] | None = None):
+                 journal=None, spoon=None, finished: dict[str, DispenseOutcome] | None = None,
+                 resolution_g: float = LOAD_CELL_RESOLUTION_G):
         self.driver = driver
         self.shelf = shelf
         self.slots = slots
@@ -100,6 +102,7 @@ class DispenseSequence:
         # The outcome of each dose this node finished, by dose id; the node passes its own, so
         # that it outlives a re-activation, which builds a new sequence.
         self.finished = {} if finished is None else finished
+        self.resolution_g = resolution_g  # a goal's tolerance finer than this, no weighing can check
         self.last_summary = ""
         self.weight_stable = True
 
@@ -212,6 +215,9 @@ class _Steps:
                                               f"(1..{self.seq.slots})")
         if not (math.isfinite(r.target_g) and r.target_g > 0):
             raise SequenceError(INVALID_GOAL, f"target {r.target_g!r} g is not a positive weight")
+        if not (math.isfinite(r.tolerance_g) and r.tolerance_g >= self.seq.resolution_g):
+            raise SequenceError(INVALID_GOAL, f"tolerance {r.tolerance_g!r} g is finer than the spoon's load cell "
+                                              f"reads ({self.seq.resolution_g:g} g)")
         if r.controller not in ("ours", "paper"):
             raise SequenceError(INVALID_GOAL, f"controller {r.controller!r}: use ours or paper")
         if r.profile not in motion.PROFILES:

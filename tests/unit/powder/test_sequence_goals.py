@@ -73,6 +73,20 @@ def test_a_goal_with_an_unknown_profile_is_refused_before_anything_moves():
     assert fw.guide.x == at
 
 
+@pytest.mark.parametrize("tolerance_g", [0.0, 0.005, -0.2, float("nan")])
+def test_a_goal_whose_tolerance_no_weighing_can_check_is_refused_before_anything_moves(tolerance_g):
+    fw, backend = make_shelf()
+    seq = DispenseSequence(ShelfWeigherDriver(backend), shelf=1, slots=5, bring_bowl=lambda *a: None,
+                           release_bowl=lambda *a: None)
+    seq.home()
+    at = fw.guide.x
+    out = seq.run(DispenseRequest("d1", "p1", "m", "M5", 5, "M5", 1.0, tolerance_g), lambda *a: None,
+                  threading.Event())
+    assert out.error_code == INVALID_GOAL, out.error_msg
+    assert out.error_msg.endswith("g is finer than the spoon's load cell reads (0.01 g)"), out.error_msg
+    assert fw.guide.x == at
+
+
 def test_a_malformed_tag_reply_is_a_bad_frame_not_an_internal_error():
     fw, backend = make_shelf()
     fw.commands["TAG"] = lambda req_id, args: {"slot": "5"}  # the tag lost on the way
