@@ -151,12 +151,15 @@ class Watcher:
     """Feeds a progress Board from /prescription_status, /dose_records and every device's action
     feedback topic (found on the graph as the devices come up)."""
 
-    def __init__(self, session: Session, board):
+    def __init__(self, session: Session, board, keep_statuses_of: str | None = None):
         from dispense_msgs.msg import DoseRecord, PrescriptionStatus
 
         self.session = session
         self.board = board
-        self.statuses: dict[str, list] = {}  # prescription id -> its statuses, as received
+        # Every status of one prescription, as received (a submission looks for its answer among
+        # them); a watch of the whole cell, which may run for days, keeps none.
+        self.keep_statuses_of = keep_statuses_of
+        self.statuses: dict[str, list] = {}
         node = session.node
         # Depths as the master's publishers (dispense_msgs / master_node QoS), so the whole
         # latched history arrives.
@@ -167,7 +170,8 @@ class Watcher:
         self._next_discovery = 0.0
 
     def _on_status(self, msg) -> None:
-        self.statuses.setdefault(msg.prescription_id, []).append(msg)
+        if msg.prescription_id == self.keep_statuses_of:
+            self.statuses.setdefault(msg.prescription_id, []).append(msg)
         if about_a_copy(msg):  # the order itself goes on: the board keeps its state
             return
         self.board.prescription(msg.prescription_id, state_name(msg.state), msg.done, msg.total,
@@ -340,7 +344,7 @@ def cmd_submit(args) -> int:
         raise CliError(f"{args.file}: the prescription has no id")
     with Session(args.timeout) as session:
         board = Board(msg.id)
-        watcher = Watcher(session, board)
+        watcher = Watcher(session, board, keep_statuses_of=msg.id)
         publisher = session.node.create_publisher(Prescription, PRESCRIPTIONS_TOPIC, 50)
         watcher.wait_for_master(need_subscriber=True)
         before = len(watcher.statuses.get(msg.id, []))
