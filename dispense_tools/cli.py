@@ -34,7 +34,7 @@ from pathlib import Path
 
 from dispense_common.times import minute
 from dispense_tools.progress import (TERMINAL_STATES, Board, Screen, about_a_copy, can_redraw, device_of,
-                                     outcome_name, state_name, table)
+                                     outcome_name, reason_text, state_name, table)
 
 EXIT_OK = 0
 EXIT_ERROR = 1  # bad input, or the cell refused the request
@@ -54,6 +54,8 @@ EXIT_CODES = f"""exit codes:
 """
 
 DEFAULT_TIMEOUT_S = 5.0  # assumption: DDS discovery on one host takes well under a second
+# Commands that do not wait for the cell, so take no --timeout.
+OFFLINE_COMMANDS = frozenset({"reassign-container", "calibrate", "record", "play", "report"})
 # assumption: what the master has latched (statuses, records) reaches a new subscriber within
 # this time of its publisher being matched.
 LATCH_SETTLE_S = 0.5
@@ -159,7 +161,7 @@ class Watcher:
         # Every status of one prescription, as received (a submission looks for its answer among
         # them); a watch of the whole cell, which may run for days, keeps none.
         self.keep_statuses_of = keep_statuses_of
-        self.statuses: dict[str, list] = {}
+        self.kept_statuses: list = []
         node = session.node
         # Depths as the master's publishers (dispense_msgs / master_node QoS), so the whole
         # latched history arrives.
@@ -171,7 +173,7 @@ class Watcher:
 
     def _on_status(self, msg) -> None:
         if msg.prescription_id == self.keep_statuses_of:
-            self.statuses.setdefault(msg.prescription_id, []).append(msg)
+            self.kept_statuses.append(msg)
         if about_a_copy(msg):  # the order itself goes on: the board keeps its state
             return
         self.board.prescription(msg.prescription_id, state_name(msg.state), msg.done, msg.total,
@@ -301,21 +303,21 @@ def prescription_message(rx: dict, path: str | None = None):
     return msg
 
 
-def _answer_to_submission(session: Session, statuses: dict, pid: str, before: int, timeout_s: float):
-    """The master's answer to a prescription just published, given how many statuses under its
-    id had arrived before. A new id's first status is the answer. An id the master already holds
+def _answer_to_submission(session: Session, statuses: list, pid: str, before: int, timeout_s: float):
+    """The master's answer to a prescription `pid` just published, from its statuses as they
+    arrive, given how many had arrived before. A new id's first status is the answer. An id the master already holds
     can only be answered REJECTED (a copy); meanwhile the order under that id goes on publishing
     its own progress, which is no answer to this submission."""
     from dispense_msgs.msg import PrescriptionStatus
 
     def answer():
-        new = statuses.get(pid, [])[before:]
+        new = statuses[before:]
         if before:
             new = [s for s in new if s.state == PrescriptionStatus.REJECTED]
         return new[0] if new else None
 
     def refusal():
-        return next((s for s in statuses.get(pid, [])[before:] if about_a_copy(s)), None)
+        return next((s for s in statuses[before:] if about_a_copy(s)), None)
 
     if not session.spin_until(lambda: answer() is not None, timeout_s):
         raise CliError(f"the master sent no status for {pid} within {timeout_s:g} s", EXIT_NO_CELL)
@@ -347,14 +349,14 @@ def cmd_submit(args) -> int:
         watcher = Watcher(session, board, keep_statuses_of=msg.id)
         publisher = session.node.create_publisher(Prescription, PRESCRIPTIONS_TOPIC, 50)
         watcher.wait_for_master(need_subscriber=True)
-        before = len(watcher.statuses.get(msg.id, []))
+        before = len(watcher.kept_statuses)
         publisher.publish(msg)
-        answer = _answer_to_submission(session, watcher.statuses, msg.id, before, args.timeout)
+        answer = _answer_to_submission(session, watcher.kept_statuses, msg.id, before, args.timeout)
         if before or about_a_copy(answer):  # this submission was refused; the order under its id is another's
             raise CliError(f"{msg.id} REJECTED: {answer.code}: {answer.reason}", EXIT_REJECTED)
         if args.watch:
             return watcher.run(msg.id, f"dispense: {msg.id}")
-        state, reason = state_name(answer.state), ": ".join(s for s in (answer.code, answer.reason) if s)
+        state, reason = state_name(answer.state), reason_text(answer)
         code = _exit_for(state, msg.id, reason)  # raises for REJECTED
         print(f"{msg.id}: {state}" + (f" ({reason})" if reason else ""))
         return code
@@ -673,11 +675,11 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    def command(name: str, func, help_text: str, ros: bool = True) -> argparse.ArgumentParser:
+    def command(name: str, func, help_text: str) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text, epilog=EXIT_CODES,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         p.set_defaults(func=func)
-        if ros:
+        if name not in OFFLINE_COMMANDS:
             p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S,
                            help=f"seconds to wait for the master or a device (default {DEFAULT_TIMEOUT_S:g})")
         return p
@@ -752,8 +754,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sign", metavar="KEY", help="sign the request with this private key")
 
     p = command("reassign-container", cmd_reassign_container, "with the master stopped, record that containers "
-                "now hold what their cell files say (another medicine, tag or capacity), or are gone from them",
-                ros=False)
+                "now hold what their cell files say (another medicine, tag or capacity), or are gone from them")
     p.add_argument("containers", nargs="+", metavar="CONTAINER", help="e.g. shelf_1/slot_5")
     p.add_argument("--operator", required=True, help="who made the change")
     p.add_argument("--reason", required=True, help="why, for the record")
@@ -761,22 +762,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--data-dir", help="the master's data_dir (default master_node/data)")
 
     p = command("calibrate", cmd_calibrate, "run the herb paper §3.1 claw calibration on the simulated "
-                "claw cell and print every method's R² (Table 3)", ros=False)
+                "claw cell and print every method's R² (Table 3)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("herb", nargs="?", help="herb of the simulated cell, e.g. chinese_angelica")
     which.add_argument("--all", action="store_true", help="all six herbs of Yi Guan Jian")
     p.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
     p.add_argument("--json", metavar="FILE", help="also write the fits and grasps for `dispense report`")
 
-    p = command("record", cmd_record, "record the cell's topics to a bag (dispense_tools.recorder)", ros=False)
+    p = command("record", cmd_record, "record the cell's topics to a bag (dispense_tools.recorder)")
     p.add_argument("-o", "--output", required=True, help="bag folder to create")
     p.add_argument("topics", nargs="*", help="topics or globs; default: the cell's topic set")
 
-    p = command("play", cmd_play, "replay a bag (dispense_tools.player)", ros=False)
+    p = command("play", cmd_play, "replay a bag (dispense_tools.player)")
     p.add_argument("bag")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
 
-    p = command("report", cmd_report, "HTML report with plots from a bag", ros=False)
+    p = command("report", cmd_report, "HTML report with plots from a bag")
     p.add_argument("bag")
     p.add_argument("-o", "--output", required=True, help="HTML file; plots go to <name>_files/")
     p.add_argument("--calibration", metavar="FILE", help="calibration JSON from `dispense calibrate --json`")

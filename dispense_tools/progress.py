@@ -40,6 +40,12 @@ def about_a_copy(status) -> bool:
     return status.code == DUPLICATE_PRESCRIPTION
 
 
+def reason_text(status) -> str:
+    """A prescription status's code and reason as one line ("UNKNOWN_MEDICINE: Astragalus is not
+    in the formulary"); either may be empty."""
+    return ": ".join(s for s in (status.code, status.reason) if s)
+
+
 def device_of(path: str) -> str:
     """A device as dose records and topics name it, by its whole namespace: a pharmacy's second
     cell has a shelf_1 too ('/powder_2/shelf_1' -> 'powder_2/shelf_1', '/shelf_1' -> 'shelf_1')."""
@@ -128,9 +134,7 @@ class Board:
 
     def reason_of(self, pid: str) -> str:
         p = self._prescriptions.get(pid)
-        if p is None:
-            return ""
-        return ": ".join(s for s in (p.code, p.reason) if s)
+        return reason_text(p) if p is not None else ""
 
     def summary(self, pid: str) -> str:
         p = self._prescriptions.get(pid)
@@ -145,7 +149,7 @@ class Board:
         for pid, p in shown:
             fraction = p.done / p.total if p.total else None
             text = f"{pid:<{NAME_WIDTH}} {p.state:<{STATE_WIDTH}} {bar(fraction)} {p.done}/{p.total} doses"
-            why = ": ".join(s for s in (p.code, p.reason) if s)
+            why = reason_text(p)
             if why:
                 text += f"  {why}" + (f" [{p.item}]" if p.item else "")
             # What it waits for is a milestone too: a log then shows its place in the queue move up.

@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from dispense_tools.bag import BagReader  # noqa: E402
-from dispense_tools.progress import about_a_copy, device_of, state_name  # noqa: E402
+from dispense_tools.progress import about_a_copy, device_of, reason_text, state_name  # noqa: E402
 
 # The switch is where the reading's rate falls below this share of the rate before it.
 # assumption: the coarse/fine controller's fine feed is about 10x slower than its coarse feed
@@ -540,7 +540,7 @@ def make_report(bag_path, out_html, calibration_json=None) -> list[Path]:
         parts.append("<h2>Prescriptions</h2>" + _table(
             ["prescription", "last state", "doses", "reason"],
             [[html.escape(pid), state_name(s.state),
-              f"{s.done}/{s.total}", html.escape(": ".join(x for x in (s.code, s.reason) if x))]
+              f"{s.done}/{s.total}", html.escape(reason_text(s))]
              for pid, s in run.statuses.items()]))
 
     parts.append("<h2>Doses</h2>")

@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 
+from dispense_tools.cli import OFFLINE_COMMANDS
 from dispense_tools.launcher import FASTDDS_PROFILES
 
 _domains = itertools.count()
@@ -97,8 +98,6 @@ def python_cmd(*args: str) -> list[str]:
     return [sys.executable, *args]
 
 
-# `dispense` commands that take no --timeout: they do not wait for the cell.
-OFFLINE_COMMANDS = {"record", "play", "report", "calibrate", "reassign-container"}
 CLI_TIMEOUT_S = 30.0  # for the master and the devices, against 5 s by default: the graph may be busy
 
 
