@@ -21,7 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
-from dispense_tools.spin import spin
+from dispense_tools.spin import spin, stop_executor
 
 CLOCK_TOPIC = "/clock"
 # As rclpy's own time source subscribes: only the newest time matters.
@@ -62,7 +62,6 @@ class ClockThread:
     def close(self) -> None:
         if self._thread is None:
             return
-        self._executor.shutdown()
-        self._thread.join(timeout=2.0)
+        stop_executor(self._executor, self._thread)
         self._node.destroy_node()
         self._thread = None

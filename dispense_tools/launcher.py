@@ -239,6 +239,8 @@ def cell_with_client(launcher: Launcher, make_client, listeners: int = 1, domain
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from dispense_tools.spin import stop_executor
+
     saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
     if domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(domain_id)
@@ -263,8 +265,7 @@ def cell_with_client(launcher: Launcher, make_client, listeners: int = 1, domain
             yield client
     finally:
         launcher.stop()
-        executor.shutdown()
-        spinner.join(timeout=5)
+        stop_executor(executor, spinner)
         client.destroy_node()
         rclpy.shutdown(context=context)
         for k, v in saved.items():

@@ -13,6 +13,7 @@ with `spin_until_signal`, which stops their work first.
 """
 import signal
 import threading
+import time
 
 from rclpy.executors import ExternalShutdownException
 
@@ -20,6 +21,9 @@ from dispense_tools.signals import stop_signals
 
 # How often the main thread looks for a stop signal while the executor spins on its own thread.
 SIGNAL_POLL_S = 0.2
+# How long a stop waits for the callbacks still running: a goal's last result going out, a homing
+# under way (a device node's goals have been stopped by then; the launcher kills it after 75 s).
+STOP_TIMEOUT_S = 15.0
 
 
 def spin(executor) -> None:
@@ -62,7 +66,33 @@ def spin_until_signal(executor, stop_work) -> None:
             try:
                 stop_work(f"{signal.Signals(received[0]).name} received")
             finally:
-                executor.shutdown()
-                spinner.join()
+                stop_executor(executor, spinner)
     if failures:
         raise failures[0]
+
+
+def stop_executor(executor, spinner: threading.Thread, timeout_s: float = STOP_TIMEOUT_S) -> bool:
+    """Shut the executor down and wait until the thread spinning it, and every callback it handed
+    to its worker threads, has returned, so that its nodes can be destroyed; False if that took
+    longer than timeout_s. Jazzy's Executor.shutdown() is meant to wait for callbacks in progress
+    but does not (rclpy 7.1 tests the shutdown flag it has just set), and a MultiThreadedExecutor
+    would not count an action's execute task among them anyway; a node destroyed under such a
+    callback fails it with an invalid handle.
+
+    The callbacks in progress get the first half of the time to end while the executor still
+    spins: what they send as they end (an action's result) is scheduled on it, and an executor
+    already shut down refuses that."""
+    deadline = time.monotonic() + timeout_s
+    running = getattr(executor, "_futures", [])  # a MultiThreadedExecutor's tasks on its workers
+
+    def busy() -> bool:
+        return any(task.executing() for task in list(running))
+    while busy() and time.monotonic() < deadline - timeout_s / 2:
+        time.sleep(0.01)
+    executor.shutdown()
+    spinner.join(max(0.0, deadline - time.monotonic()))
+    while spinner.is_alive() or busy():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True

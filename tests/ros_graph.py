@@ -67,6 +67,8 @@ def spinning(domain_id: int, *factories):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from dispense_tools.spin import stop_executor
+
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     nodes = [factory(context) for factory in factories]
@@ -78,8 +80,7 @@ def spinning(domain_id: int, *factories):
     try:
         yield nodes
     finally:
-        executor.shutdown()
-        spinner.join(timeout=5)
+        stop_executor(executor, spinner)
         for node in nodes:
             node.destroy_node()
         rclpy.shutdown(context=context)

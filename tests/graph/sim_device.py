@@ -11,6 +11,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from dispense_msgs.action import DispenseFromGallipot, FillPacketWithHerb
+from dispense_tools.spin import stop_executor
 from tests.ros_graph import fresh_domain_id
 
 SIM_CELL = {"scale_check_interval_h": 0.0}  # as config/params/shelf_1.yaml and claw_cell.yaml
@@ -36,8 +37,7 @@ def active_device(node_class, namespace: str, sim_device: str, state_dir, **para
         assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
         yield node
     finally:
-        executor.shutdown()
-        spinner.join(timeout=5)  # before the node goes, or its last wait holds a destroyed action server
+        stop_executor(executor, spinner)
         node.destroy_node()
         rclpy.shutdown(context=context)
 

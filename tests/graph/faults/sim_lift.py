@@ -12,6 +12,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dispense_tools.spin import stop_executor
 from lift_node.node import LiftNode
 from tests.ros_graph import fresh_domain_id
 
@@ -49,8 +50,7 @@ def spun_lift(**parameters):
         try:
             yield lift, peer
         finally:
-            executor.shutdown()
-            spinner.join(timeout=5)
+            stop_executor(executor, spinner)
             peer.destroy_node()
 
 

@@ -10,6 +10,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from dispense_tools.clock_thread import CLOCK_QOS, CLOCK_TOPIC, ClockThread
+from dispense_tools.spin import stop_executor
 from tests.ros_graph import fresh_domain_id, spinning_node, wait_until
 
 
@@ -48,8 +49,7 @@ def test_sim_time_is_followed_off_the_nodes_executor():
             assert fired[0] >= 105 * 10**9
         finally:
             follower.close()
-            executor.shutdown()
-            spinner.join(timeout=5)
+            stop_executor(executor, spinner)
             node.destroy_node()
             rclpy.shutdown(context=context)
 

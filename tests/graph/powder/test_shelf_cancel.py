@@ -135,6 +135,7 @@ def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.E
 
     from dispense_msgs.action import BringBowlToShelf
     from dispense_msgs.srv import ReleaseBowl
+    from dispense_tools.spin import stop_executor
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -170,11 +171,10 @@ def lift_that_arrives_as_the_cancel_comes(domain_id: int, cancelled: threading.E
         yield
     finally:
         cancelled.set()
-        executor.shutdown()
+        stop_executor(executor, spinner)
         server.destroy()
         node.destroy_node()
         rclpy.shutdown(context=context)
-        spinner.join(timeout=5)
 
 
 @pytest.mark.parametrize("accept_late", [False, True], ids=["arrives", "answers late"])

@@ -15,6 +15,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 from dispense_msgs.action import BringBowlToShelf
 from dispense_msgs.msg import DeviceStatus
 from dispense_msgs.srv import ReleaseBowl
+from dispense_tools.spin import stop_executor
 from shelf_weigher_node.node import ShelfWeigherNode
 from shelf_weigher_node.sequence import DEVICE_FAULT, LIFT_UNAVAILABLE, SequenceError
 from tests.graph.sim_device import active_device, dose
@@ -104,7 +105,6 @@ def test_a_lift_that_does_not_arrive_in_time_is_released(tmp_path):
             assert released == ["RX-A/0/0/0"]
         finally:
             stop.set()
-            executor.shutdown()
-            spinner.join(timeout=5)
+            stop_executor(executor, spinner)
             lift.destroy_node()
         shelf.trigger_deactivate()

@@ -1,7 +1,8 @@
 """dispense_tools.spin: a context ended under a spinning executor is a shutdown, not a crash;
 and spin_until_signal, as the device nodes' main() uses it: a stop signal starts the node's own
 stop while the executor still spins, so what the stopping work sends still goes out, and the
-process's signal handlers are as they were afterwards."""
+process's signal handlers are as they were afterwards; and stop_executor, which waits for the
+callbacks still running before the nodes are destroyed."""
 import os
 import signal
 import threading
@@ -12,7 +13,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
-from dispense_tools.spin import spin, spin_until_signal
+from dispense_tools.spin import spin, spin_until_signal, stop_executor
 from tests.ros_graph import fresh_domain_id
 
 
@@ -83,3 +84,32 @@ def test_a_stop_signal_runs_the_stop_while_the_executor_still_spins(sig):
     assert why == f"{signal.Signals(sig).name} received"
     assert ticks_while_stopping >= 10 and context_ok  # callbacks still ran; the context was valid
     assert {s: signal.getsignal(s) for s in before} == before
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("callback_s, timeout_s, waited", [(0.6, 10.0, True), (3.0, 0.3, False)])
+def test_a_stop_waits_for_the_callbacks_still_running_on_the_worker_threads(callback_s, timeout_s, waited):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=fresh_domain_id())
+    node = Node("stop_test", context=context)
+    began, ended = threading.Event(), threading.Event()
+
+    def long_callback():  # as a homing or a goal's last result takes a while
+        timer.cancel()
+        began.set()
+        time.sleep(callback_s)
+        ended.set()
+
+    timer = node.create_timer(0.01, long_callback)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        assert began.wait(10.0)
+        assert stop_executor(executor, spinner, timeout_s) is waited
+        assert ended.is_set() is waited and not spinner.is_alive()
+    finally:
+        ended.wait(callback_s + 1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
