@@ -19,8 +19,8 @@
     dispense report BAG -o OUT.html [--calibration FILE]
 
 Errors print one line, `dispense: <cause>`, and exit non-zero (EXIT_CODES below). Every wait for
-the master or another node is bounded by --timeout; a watch runs until its prescription ends, or
-until Ctrl-C.
+the master or another node is bounded by --timeout, and ROS's teardown after the answer by
+TEARDOWN_S; a watch runs until its prescription ends, or until Ctrl-C.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ import argparse
 import json
 import os
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -62,6 +63,7 @@ LATCH_SETTLE_S = 0.5
 FEEDBACK_DISCOVERY_S = 1.0  # how often `watch` looks for device action feedback topics
 REDRAW_S = 0.25  # assumption: 4 redraws a second are smooth enough and cheap on a dumb terminal
 MASTER_GONE_S = 3.0  # the watch gives up when the master has been off the graph this long
+TEARDOWN_S = 10.0  # assumption: ROS shuts down in well under this; beyond it the process exits without
 FEEDBACK_TYPES = {  # action feedback the watch shows, by message type
     "dispense_msgs/action/DispenseFromGallipot_FeedbackMessage",
     "dispense_msgs/action/FillPacketWithHerb_FeedbackMessage",
@@ -91,7 +93,12 @@ def _no_master(what: str, timeout_s: float) -> CliError:
 # The ROS side: one node, spun in this thread
 
 class Session:
-    """rclpy, one node and an executor for the duration of a command."""
+    """rclpy, one node and an executor for the duration of a command.
+
+    Leaving the `with` block does not tear ROS down: main() does, once the command's answer is
+    printed, and bounds it by TEARDOWN_S, since the middleware's teardown is the one wait in a
+    command that no --timeout covers (a run once hung there, its answer unprinted)."""
+    opened: list[Session] = []
 
     def __init__(self, timeout_s: float):
         import rclpy
@@ -108,17 +115,29 @@ class Session:
         self.node = rclpy.create_node(f"dispense_cli_{os.getpid()}")
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
+        Session.opened.append(self)
 
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
         self._rclpy.try_shutdown()
 
+    @classmethod
+    def close_all(cls, timeout_s: float) -> bool:
+        """Close every session opened; False if that did not finish within timeout_s."""
+        def close():
+            while cls.opened:
+                cls.opened.pop().close()
+        closer = threading.Thread(target=close, name="ros-teardown", daemon=True)
+        closer.start()
+        closer.join(timeout_s)
+        return not closer.is_alive()
+
     def __enter__(self) -> Session:
         return self
 
     def __exit__(self, *exc) -> None:
-        self.close()
+        pass  # see the class's docstring
 
     def spin_until(self, done, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -786,6 +805,20 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    try:
+        code = _run(args)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        torn_down = Session.close_all(TEARDOWN_S)
+    if not torn_down:
+        print(f"dispense: ROS did not shut down within {TEARDOWN_S:g} s; exiting without it", file=sys.stderr,
+              flush=True)
+        os._exit(code)  # a normal exit would wait for that teardown again
+    return code
+
+
+def _run(args) -> int:
     try:
         return args.func(args)
     except CliError as exc:
