@@ -26,7 +26,7 @@ from dispense_tools.bag import BagReader
 from dispense_tools.bowl_operator import BowlOperator
 from dispense_tools.cli import prescription_message as to_message
 from dispense_tools.launcher import ROOT, Launcher, LaunchError, cell_with_client, load_cell
-from dispense_tools.progress import about_a_copy
+from dispense_tools.progress import about_a_copy, has_ended, state_name
 
 LATCHED = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -38,7 +38,6 @@ YI_GUAN_JIAN_MACE = [("Dwarf Lilyturf Tuber", 3.0), ("Radix Glehniae", 3.0), ("B
 # (master_node/data/policy.yaml: about a fifth of the raw herb per dose, 3 doses a day).
 YI_GUAN_JIAN_GRANULES_G = [("Dwarf Lilyturf Tuber", 0.6), ("Radix Glehniae", 0.6), ("Barbary Wolfberry", 0.8),
                            ("Chinese Angelica", 0.6), ("Dried Rehmannia Root", 1.4), ("Szechwan Chinaberry", 0.3)]
-STATES = {0: "queued", 1: "accepted", 2: "rejected", 3: "in progress", 4: "done", 5: "failed"}
 
 
 def prescriptions(stamp: str) -> dict[str, dict]:
@@ -77,8 +76,8 @@ class DemoClient(Node):
             previous = self.status.get(msg.prescription_id)
             self.status[msg.prescription_id] = msg
         if previous is None or previous.state != msg.state:
-            detail = f": {msg.reason}" if msg.reason and msg.state in (2, 5) else ""
-            print(f"  {msg.prescription_id}: {STATES.get(msg.state, msg.state)}"
+            detail = f": {msg.reason}" if msg.reason and msg.state in (msg.REJECTED, msg.FAILED) else ""
+            print(f"  {msg.prescription_id}: {shown_state(msg)}"
                   f" ({msg.done}/{msg.total}){detail}", flush=True)
 
     @staticmethod
@@ -95,14 +94,16 @@ class DemoClient(Node):
                 self.truth[msg.dose_id] = self.truth.get(msg.dose_id, 0.0) + msg.true_g
 
     def finished(self, ids) -> bool:
-        """Whether each prescription has its final status and the dose records it counts (they
-        come on another topic, which DDS does not order against the statuses)."""
+        """Whether each prescription has ended, its dose records all here (progress.has_ended)."""
         with self.lock:
             recorded: dict[str, int] = {}
             for r in self.records.values():
                 recorded[r.prescription_id] = recorded.get(r.prescription_id, 0) + 1
-            return all(i in self.status and self.status[i].state in (2, 4, 5)
-                       and recorded.get(i, 0) >= self.status[i].done for i in ids)
+            return all(i in self.status and has_ended(self.status[i], recorded.get(i, 0)) for i in ids)
+
+
+def shown_state(status: PrescriptionStatus) -> str:
+    return state_name(status.state).lower().replace("_", " ")
 
 
 def dose_table(client: DemoClient) -> tuple[list[list], int]:
@@ -219,10 +220,10 @@ def main(argv=None) -> int:
     print(f"\nsummary: {len(rows)} doses, {len(rows) - bad} within tolerance against ground truth, "
           f"{bad} not; device time {sim_s:.0f} simulated s summed over the doses; wall {wall:.0f} s")
     for pid, st in sorted(client.status.items()):
-        print(f"  {pid}: {STATES.get(st.state, st.state)} {st.done}/{st.total} {st.reason[:120] if st.state != 4 else ''}")
+        print(f"  {pid}: {shown_state(st)} {st.done}/{st.total} {st.reason[:120] if st.state != st.DONE else ''}")
     print(f"bag: {bag} ({sum(counts.values())} messages, {counts.get('/dose_records', 0)} dose records)")
     ok = finished and bad == 0 and bag_ok and len(rows) > 0 and all(
-        s.state == 4 for s in client.status.values())
+        s.state == s.DONE for s in client.status.values())
     if interrupted:
         print("demo: INTERRUPTED")
         return 130

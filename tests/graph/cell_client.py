@@ -12,13 +12,12 @@ from dispense_msgs.msg import BowlContents, DoseRecord, Packets, PrescriptionSta
 from dispense_tools.bowl_operator import BowlOperator
 from dispense_tools.demo import to_message
 from dispense_tools.launcher import ROOT, Launcher, cell_with_client, load_cell
-from dispense_tools.progress import about_a_copy
+from dispense_tools.progress import has_ended
 from dispense_msgs.msg import Prescription
 from tests.ros_graph import fresh_domain_id
 
 LATCHED = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-FINAL = (PrescriptionStatus.REJECTED, PrescriptionStatus.DONE, PrescriptionStatus.FAILED)
 
 
 class CellClient(Node):
@@ -75,10 +74,10 @@ class CellClient(Node):
         (they come on another topic, which DDS does not order against this one)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            seen = len(self.records_of(pid))
             with self.lock:
-                final = next((s for s in self.statuses.get(pid, [])
-                              if s.state in FINAL and not about_a_copy(s)), None)
-            if final is not None and len(self.records_of(pid)) >= final.done:
+                final = next((s for s in self.statuses.get(pid, []) if has_ended(s, seen)), None)
+            if final is not None:
                 return final
             time.sleep(0.05)
         return None

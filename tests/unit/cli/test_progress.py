@@ -1,7 +1,8 @@
-"""The watch's text rendering: bars, the board's rows, redraw and line modes."""
+"""The watch's text rendering: bars, the board's rows, redraw and line modes; and when a client
+has seen a prescription end."""
 import io
 
-from dispense_tools.progress import CLEAR, Board, Screen, bar, can_redraw, state_name, table
+from dispense_tools.progress import CLEAR, Board, Screen, bar, can_redraw, has_ended, state_name, table
 
 
 class FakeTty(io.StringIO):
@@ -23,6 +24,18 @@ def test_state_names_follow_the_message_constants():
     assert [state_name(v) for v in (S.QUEUED, S.ACCEPTED, S.REJECTED, S.IN_PROGRESS, S.DONE, S.FAILED)] == [
         "QUEUED", "ACCEPTED", "REJECTED", "IN_PROGRESS", "DONE", "FAILED"]
     assert state_name(9) == "STATE_9"
+
+
+def test_a_prescription_has_ended_at_a_final_status_with_every_record_it_counts():
+    from dispense_msgs.msg import PrescriptionStatus as S
+    from master_node.safety import DUPLICATE_PRESCRIPTION
+
+    assert has_ended(S(state=S.DONE, done=3, total=3), 3)
+    assert not has_ended(S(state=S.DONE, done=3, total=3), 2)  # the last record is still on its way
+    assert has_ended(S(state=S.FAILED, done=1, total=3), 1) and has_ended(S(state=S.REJECTED), 0)
+    assert not has_ended(S(state=S.IN_PROGRESS, done=2, total=3), 2)
+    # A copy's refusal carries the state of the order under its id, which has not ended.
+    assert not has_ended(S(state=S.REJECTED, code=DUPLICATE_PRESCRIPTION, done=1, total=3), 1)
 
 
 def test_board_rows_show_prescriptions_devices_and_latest_doses():
