@@ -1,11 +1,15 @@
 """ClawFirmware commands, errors, faults and time model."""
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from dispense_common import errors
 from dispense_common.errors import FirmwareError
 from sim_hardware.claw_firmware import (POUR_DWELL_S, POUR_TILT_S, TURNTABLE_HOLDERS, TURNTABLE_SPEED,
                                         ClawFirmware, default_drawers)
+from master_node.formulary import DEFAULT_PACKETS, cell_packets
 from vision_node import kinematics as kin
 
 DT = 0.05
@@ -362,6 +366,11 @@ def test_span_sets_the_pan_to_read_a_test_weight_and_refuses_an_empty_pan():
     done = h.run("SPAN", ref=500)
     assert float(done["grams"]) == 500.0 and float(done["was"]) == pytest.approx(515.0, abs=0.3)
     assert float(h.run("WEIGH")["grams"]) == pytest.approx(500.0, abs=0.2)
+
+
+def test_the_example_cell_fills_as_many_packets_as_the_simulated_turntable_holds():
+    herb_cell = Path(__file__).parents[3] / "master_node" / "data" / "herb_cell.yaml"
+    assert cell_packets(yaml.safe_load(herb_cell.read_text()), herb_cell.name) == TURNTABLE_HOLDERS == DEFAULT_PACKETS
 
 
 def test_a_pour_turns_the_packets_holder_under_the_pan_the_shorter_way_round():
