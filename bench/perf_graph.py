@@ -19,7 +19,8 @@ import time
 from dispense_msgs.srv import InjectFault
 from dispense_tools.demo import to_message
 from dispense_tools.launcher import RECORDER_LABEL, SIM_LABEL, Launcher, cell_with_client
-from tests.graph.cell_client import FINAL, CellClient
+from dispense_tools.progress import is_final
+from tests.graph.cell_client import CellClient
 from tests.ros_graph import fresh_domain_id
 
 # assumption: a second after this client sees the servers, the master has discovered them too,
@@ -72,7 +73,7 @@ class TimedClient(CellClient):
 
     def _status(self, msg):
         now = time.monotonic_ns()
-        if msg.state in FINAL and msg.code != "DUPLICATE_PRESCRIPTION":
+        if is_final(msg):
             self.final_ns.setdefault(msg.prescription_id, now)
         super()._status(msg)
 

@@ -56,12 +56,16 @@ def state_name(state: int) -> str:
     return STATE_NAMES[state] if 0 <= state < len(STATE_NAMES) else f"STATE_{state}"
 
 
+def is_final(status) -> bool:
+    """Whether this is its prescription's final status (a copy's refusal is not)."""
+    return state_name(status.state) in TERMINAL_STATES and not about_a_copy(status)
+
+
 def has_ended(status, records_seen: int) -> bool:
     """Whether a prescription whose status this is has ended, seen whole by a client that has
     `records_seen` of its dose records: they come on another topic, which DDS does not order
     against the statuses, so the final status may come before the last records it counts."""
-    return (state_name(status.state) in TERMINAL_STATES and not about_a_copy(status)
-            and records_seen >= status.done)
+    return is_final(status) and records_seen >= status.done
 
 
 def bar(fraction: float | None, width: int = BAR_WIDTH) -> str:
