@@ -20,8 +20,9 @@ from dispense_common import errors
 from dispense_common.device import SerialBackend, SimBackend
 from dispense_common.journal import DoseJournal
 from dispense_common.ledger import Ledger
+from dispense_tools.progress import is_final
 from lift_node.driver import LiftDriver
-from master_node.dispatcher import DONE, FAILED, REJECTED, DeviceResult, Dispatcher
+from master_node.dispatcher import DeviceResult, Dispatcher
 from master_node.formulary import Formulary
 from shelf_weigher_node.driver import ShelfWeigherDriver
 from shelf_weigher_node.sequence import DispenseRequest, DispenseSequence
@@ -31,7 +32,6 @@ from sim_hardware.pty_host import PtyHost
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 SIM_CONFIG = ROOT / "config" / "sim_cell.yaml"
 SHELVES = (1, 2)
-FINAL = (REJECTED, DONE, FAILED)
 # The shelf weigher's parameters in config/params/shelf_*.yaml.
 SAMPLE_RATE_SPS, TELEMETRY_HZ = 80, 10.0
 TICK_S = 1 / TELEMETRY_HZ  # in-process tick: one telemetry sample per tick
@@ -204,7 +204,7 @@ class PowderRig:
     def final(self, pid: str):
         """The prescription's final status, or None while it is not finished."""
         return next((s for s in reversed(self.statuses)
-                     if s.prescription_id == pid and s.state in FINAL), None)
+                     if s.prescription_id == pid and is_final(s)), None)
 
     def bowl(self) -> dict[str, float]:
         """True grams in the bowl per dose id."""
