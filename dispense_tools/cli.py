@@ -25,6 +25,7 @@ TEARDOWN_S; a watch runs until its prescription ends, or until Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import os
 import sys
@@ -64,6 +65,7 @@ FEEDBACK_DISCOVERY_S = 1.0  # how often `watch` looks for device action feedback
 REDRAW_S = 0.25  # assumption: 4 redraws a second are smooth enough and cheap on a dumb terminal
 MASTER_GONE_S = 3.0  # the watch gives up when the master has been off the graph this long
 TEARDOWN_S = 10.0  # assumption: ROS shuts down in well under this; beyond it the process exits without
+TEARDOWN_GRACE_S = 2.0  # for close_all's own exit, before the watchdog of a teardown that keeps the GIL
 FEEDBACK_TYPES = {  # action feedback the watch shows, by message type
     "dispense_msgs/action/DispenseFromGallipot_FeedbackMessage",
     "dispense_msgs/action/FillPacketWithHerb_FeedbackMessage",
@@ -810,7 +812,13 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         sys.stdout.flush()
         sys.stderr.flush()
-        torn_down = Session.close_all(TEARDOWN_S)
+        # A teardown stuck in a call that keeps the GIL would hold close_all's own wait too;
+        # faulthandler's watchdog needs no GIL: it prints every thread's stack and exits 1.
+        faulthandler.dump_traceback_later(TEARDOWN_S + TEARDOWN_GRACE_S, exit=True, file=sys.__stderr__)
+        try:
+            torn_down = Session.close_all(TEARDOWN_S)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     if not torn_down:
         print(f"dispense: ROS did not shut down within {TEARDOWN_S:g} s; exiting without it", file=sys.stderr,
               flush=True)
