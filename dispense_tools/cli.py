@@ -97,9 +97,9 @@ def _no_master(what: str, timeout_s: float) -> CliError:
 class Session:
     """rclpy, one node and an executor for the duration of a command.
 
-    Leaving the `with` block does not tear ROS down: main() does, once the command's answer is
-    printed, and bounds it by TEARDOWN_S, since the middleware's teardown is the one wait in a
-    command that no --timeout covers (a run once hung there, its answer unprinted)."""
+    A command does not tear ROS down: main() does, once the command's answer is printed, and
+    bounds it by TEARDOWN_S, since the middleware's teardown is the one wait in a command that no
+    --timeout covers (a run once hung there, its answer unprinted)."""
     opened: list[Session] = []
 
     def __init__(self, timeout_s: float):
@@ -134,12 +134,6 @@ class Session:
         closer.start()
         closer.join(timeout_s)
         return not closer.is_alive()
-
-    def __enter__(self) -> Session:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        pass  # see the class's docstring
 
     def spin_until(self, done, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -326,9 +320,9 @@ def prescription_message(rx: dict, path: str | None = None):
 
 def _answer_to_submission(session: Session, statuses: list, pid: str, before: int, timeout_s: float):
     """The master's answer to a prescription `pid` just published, from its statuses as they
-    arrive, given how many had arrived before. A new id's first status is the answer. An id the master already holds
-    can only be answered REJECTED (a copy); meanwhile the order under that id goes on publishing
-    its own progress, which is no answer to this submission."""
+    arrive, given how many had arrived before. A new id's first status is the answer. An id the
+    master already holds can only be answered REJECTED (a copy); meanwhile the order under that
+    id goes on publishing its own progress, which is no answer to this submission."""
     from dispense_msgs.msg import PrescriptionStatus
 
     def answer():
@@ -365,37 +359,36 @@ def cmd_submit(args) -> int:
     msg = prescription_message(rx, args.file)
     if not msg.id:
         raise CliError(f"{args.file}: the prescription has no id")
-    with Session(args.timeout) as session:
-        board = Board(msg.id)
-        watcher = Watcher(session, board, keep_statuses_of=msg.id)
-        publisher = session.node.create_publisher(Prescription, PRESCRIPTIONS_TOPIC, 50)
-        watcher.wait_for_master(need_subscriber=True)
-        before = len(watcher.kept_statuses)
-        publisher.publish(msg)
-        answer = _answer_to_submission(session, watcher.kept_statuses, msg.id, before, args.timeout)
-        if before or about_a_copy(answer):  # this submission was refused; the order under its id is another's
-            raise CliError(f"{msg.id} REJECTED: {answer.code}: {answer.reason}", EXIT_REJECTED)
-        if args.watch:
-            return watcher.run(msg.id, f"dispense: {msg.id}")
-        state, reason = state_name(answer.state), reason_text(answer)
-        code = _exit_for(state, msg.id, reason)  # raises for REJECTED
-        print(f"{msg.id}: {state}" + (f" ({reason})" if reason else ""))
-        return code
+    session = Session(args.timeout)
+    board = Board(msg.id)
+    watcher = Watcher(session, board, keep_statuses_of=msg.id)
+    publisher = session.node.create_publisher(Prescription, PRESCRIPTIONS_TOPIC, 50)
+    watcher.wait_for_master(need_subscriber=True)
+    before = len(watcher.kept_statuses)
+    publisher.publish(msg)
+    answer = _answer_to_submission(session, watcher.kept_statuses, msg.id, before, args.timeout)
+    if before or about_a_copy(answer):  # this submission was refused; the order under its id is another's
+        raise CliError(f"{msg.id} REJECTED: {answer.code}: {answer.reason}", EXIT_REJECTED)
+    if args.watch:
+        return watcher.run(msg.id, f"dispense: {msg.id}")
+    state, reason = state_name(answer.state), reason_text(answer)
+    code = _exit_for(state, msg.id, reason)  # raises for REJECTED
+    print(f"{msg.id}: {state}" + (f" ({reason})" if reason else ""))
+    return code
 
 
 def cmd_watch(args) -> int:
-
-    with Session(args.timeout) as session:
-        watcher = Watcher(session, Board(args.prescription_id))
-        watcher.wait_for_master()
-        return watcher.run(args.prescription_id, f"dispense watch {args.prescription_id or ''}".strip())
+    session = Session(args.timeout)
+    watcher = Watcher(session, Board(args.prescription_id))
+    watcher.wait_for_master()
+    return watcher.run(args.prescription_id, f"dispense watch {args.prescription_id or ''}".strip())
 
 
 def cmd_inventory(args) -> int:
     from dispense_msgs.srv import GetInventory
 
-    with Session(args.timeout) as session:
-        items = session.call(GetInventory, "/master/get_inventory", GetInventory.Request(medicine=args.medicine)).items
+    items = Session(args.timeout).call(GetInventory, "/master/get_inventory",
+                                       GetInventory.Request(medicine=args.medicine)).items
     if not items:
         raise CliError(f"no container holds {args.medicine!r}" if args.medicine else
                        "the master lists no containers")
@@ -431,8 +424,7 @@ def _operator_request(srv_type, service: str, kind: str, args, **fields):
 
 def _ask(srv_type, service: str, request, timeout_s: float):
     """Send `request` to `service`; its answer, or CliError with the message of a refusal."""
-    with Session(timeout_s) as session:
-        response = session.call(srv_type, service, request)
+    response = Session(timeout_s).call(srv_type, service, request)
     if not response.success:
         raise CliError(response.message)
     return response

@@ -33,7 +33,7 @@ def test_a_new_id_is_answered_by_its_first_status():
 def test_a_copy_is_answered_by_the_refusal_not_by_the_order_progress_that_comes_first():
     statuses = [status(S.ACCEPTED), status(S.IN_PROGRESS)]
     session = Arrivals(statuses, [status(S.IN_PROGRESS), status(S.ACCEPTED, "WAITING_FOR_LIFT"),
-                                          status(S.REJECTED, "DUPLICATE_PRESCRIPTION")])
+                                  status(S.REJECTED, "DUPLICATE_PRESCRIPTION")])
     answer = cli._answer_to_submission(session, statuses, "RX-1", 2, 5.0)
     assert (answer.state, answer.code) == (S.REJECTED, "DUPLICATE_PRESCRIPTION")
 
@@ -41,7 +41,7 @@ def test_a_copy_is_answered_by_the_refusal_not_by_the_order_progress_that_comes_
 def test_a_copy_whose_order_history_comes_late_is_still_answered_by_the_refusal():
     statuses = []  # the order's latched statuses had not come when the copy was published
     session = Arrivals(statuses, [status(S.ACCEPTED), status(S.IN_PROGRESS),
-                                          status(S.REJECTED, "DUPLICATE_PRESCRIPTION")])
+                                  status(S.REJECTED, "DUPLICATE_PRESCRIPTION")])
     assert cli._answer_to_submission(session, statuses, "RX-1", 0, 5.0).code == "DUPLICATE_PRESCRIPTION"
 
 
